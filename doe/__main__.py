@@ -1,0 +1,12 @@
+"""``python -m doe design|evaluate|simulate`` (not built yet)."""
+
+import sys
+
+
+def main(argv=None):
+    print("python -m doe: not built yet", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""``python -m model show [R] [--json]`` and ``python -m model reduce STRUCTURE.toml [-o robot.toml]``."""
+
+import argparse
+import json
+import sys
+
+__all__ = ["get_argument_parser", "main"]
+
+
+def get_argument_parser():
+    parser = argparse.ArgumentParser(prog="python -m model", description="Robot models for calibration.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    show = sub.add_parser("show", help="parameters, joints, tool points and identifiability of a robot")
+    show.add_argument("robot", nargs="?", default="kr270", help="built-in name or robot TOML file (default kr270)")
+    show.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    reduce = sub.add_parser("reduce", help="turn a joint-structure file into an irreducible robot file")
+    reduce.add_argument("structure", help="joint-structure TOML file (robot schema without param keys)")
+    reduce.add_argument("-o", "--output", default=None, help="robot TOML to write (default: stdout)")
+    return parser
+
+
+def _show(args):
+    from .describe import describe_robot, format_description
+    from .robot_file import load_robot
+
+    robot = load_robot(args.robot)
+    info = describe_robot(robot)
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        print(format_description(info))
+
+
+def _reduce(args):
+    from .cli_support import write_text_atomic
+    from .reduction import reduce_structure_file
+    from .robot_file import dump_robot_toml
+
+    robot, report = reduce_structure_file(args.structure)
+    text = dump_robot_toml(robot)
+    if args.output:
+        write_text_atomic(args.output, text)
+        print(report)
+    else:
+        sys.stdout.write(text)
+        print(report, file=sys.stderr)
+
+
+def main(argv=None):
+    from .cli_support import run_command
+
+    args = get_argument_parser().parse_args(argv)
+    handler = {"show": _show, "reduce": _reduce}[args.command]
+    return run_command(handler, args, "python -m model")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

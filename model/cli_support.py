@@ -1,0 +1,61 @@
+"""Shared command-line plumbing: one-line errors with exit status 2, whole-file writes."""
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from .errors import UserError
+
+__all__ = ["run_command", "write_text_atomic", "parse_names", "parse_joint_values"]
+
+
+def run_command(function, args, prog):
+    """Call ``function(args)``; a :class:`UserError` becomes one stderr line and status 2.
+
+    Returns the process exit status.
+    """
+    try:
+        status = function(args)
+    except UserError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    return 0 if status is None else int(status)
+
+
+def write_text_atomic(path, text):
+    """Write ``text`` to ``path`` whole or not at all (temporary file + rename)."""
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise UserError(f"{path}: directory {directory} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=directory)
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def parse_names(text):
+    """``a,b,c`` -> tuple of names (empty string -> empty tuple)."""
+    return tuple(n.strip() for n in text.split(",") if n.strip())
+
+
+def parse_joint_values(text, n_joints=None, what="--test-pose"):
+    """``-45,20`` -> tuple of floats [deg or mm]; checks the count when ``n_joints`` is given."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UserError(f"{what} {text!r}: expected comma-separated joint values in deg") from None
+    if n_joints is not None and len(values) != n_joints:
+        raise UserError(f"{what} {text!r}: expected {n_joints} joint values, got {len(values)}")
+    return values

@@ -1,0 +1,259 @@
+"""Reading and writing SPEC's TOML robot files (``schema_version = 1``).
+
+Every defect is reported as :class:`~model.errors.RobotFileError` naming the
+file and the key (``chain[3].limits``), never as a traceback.
+"""
+
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+from .chain import TRANSFORMS, ChainElement
+from .errors import RobotFileError, UnknownRobotError
+
+__all__ = ["BUILT_IN_ROBOTS", "load_robot", "robot_from_dict", "robot_to_dict", "dump_robot_toml"]
+
+BUILT_IN_ROBOTS = ("kr270", "planar2r")
+
+_TOP_KEYS = {
+    "schema_version", "name", "description", "known", "tool_points", "tcp",
+    "test_pose", "workcell", "chain",
+}
+_ELEMENT_KEYS = {"T", "value", "joint", "direction", "limits", "param", "bounds"}
+_KNOWN_GROUPS = ("base", "tool")
+
+
+def load_robot(name_or_path):
+    """Load a built-in robot by name or a robot TOML file by path.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        ``"kr270"``, ``"planar2r"`` or the path of a TOML file.
+
+    Returns
+    -------
+    Robot
+    """
+    from .robot import Robot  # noqa: F401  (import cycle: robot imports this module)
+
+    text_name = str(name_or_path)
+    if text_name in BUILT_IN_ROBOTS:
+        source = f"{text_name} (built-in)"
+        text = resources.files("model.robots").joinpath(f"{text_name}.toml").read_text()
+    else:
+        path = Path(text_name)
+        if not path.is_file():
+            raise UnknownRobotError(
+                f"{text_name}: no such robot; give a built-in name "
+                f"({', '.join(BUILT_IN_ROBOTS)}) or the path of a robot TOML file"
+            )
+        source = str(path)
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as e:
+            raise RobotFileError(source, "file", f"cannot be read ({e})") from e
+    try:
+        document = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise RobotFileError(source, "toml", f"not valid TOML ({e})") from e
+    return robot_from_dict(document, source=source)
+
+
+def _number(source, key, x):
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        raise RobotFileError(source, key, f"expected a finite number, got {x!r}")
+    return float(x)
+
+
+def _vector(source, key, x, length=None):
+    if not isinstance(x, list):
+        raise RobotFileError(source, key, f"expected a list of numbers, got {x!r}")
+    if length is not None and len(x) != length:
+        raise RobotFileError(source, key, f"expected {length} numbers, got {len(x)}")
+    return [_number(source, f"{key}[{i}]", v) for i, v in enumerate(x)]
+
+
+def _interval(source, key, x, strict):
+    lo, hi = _vector(source, key, x, 2)
+    if (lo >= hi) if strict else (lo > hi):
+        raise RobotFileError(source, key, f"reversed interval [{lo}, {hi}]: lower must be below upper")
+    return (lo, hi)
+
+
+def _element(source, i, raw):
+    key = f"chain[{i}]"
+    if not isinstance(raw, dict):
+        raise RobotFileError(source, key, "expected a table such as { T = \"Tx\", value = 0.0 }")
+    unknown = set(raw) - _ELEMENT_KEYS
+    if unknown:
+        raise RobotFileError(source, f"{key}.{sorted(unknown)[0]}",
+                             f"unknown key; allowed: {', '.join(sorted(_ELEMENT_KEYS))}")
+    if "T" not in raw:
+        raise RobotFileError(source, f"{key}.T", "missing transform; one of Tx Ty Tz Rx Ry Rz")
+    transform = raw["T"]
+    if transform not in TRANSFORMS:
+        raise RobotFileError(source, f"{key}.T",
+                             f"unknown transform {transform!r}; one of Tx Ty Tz Rx Ry Rz")
+    joint = raw.get("joint")
+    if joint is not None and (isinstance(joint, bool) or not isinstance(joint, int) or joint < 1):
+        raise RobotFileError(source, f"{key}.joint", f"expected a joint index >= 1, got {joint!r}")
+    if "value" in raw:
+        value = _number(source, f"{key}.value", raw["value"])
+    elif joint is not None:
+        value = 0.0
+    else:
+        raise RobotFileError(source, f"{key}.value", "missing value (mm or deg) of a fixed transform")
+    direction = 1.0
+    if "direction" in raw:
+        if joint is None:
+            raise RobotFileError(source, f"{key}.direction", "only a joint element has a direction")
+        direction = _number(source, f"{key}.direction", raw["direction"])
+        if direction not in (1.0, -1.0):
+            raise RobotFileError(source, f"{key}.direction", f"expected +1 or -1, got {raw['direction']!r}")
+    limits = None
+    if joint is not None:
+        if "limits" not in raw:
+            raise RobotFileError(source, f"{key}.limits", f"missing limits [lo, hi] of joint {joint}")
+        limits = _interval(source, f"{key}.limits", raw["limits"], strict=True)
+    elif "limits" in raw:
+        raise RobotFileError(source, f"{key}.limits", "only a joint element has limits")
+    param = raw.get("param")
+    if param is not None:
+        if not isinstance(param, str) or not param or any(c in param for c in ".,= \t"):
+            raise RobotFileError(source, f"{key}.param",
+                                 f"expected a parameter name without '.', ',', '=' or spaces, got {param!r}")
+    bounds = None
+    if "bounds" in raw:
+        if param is None:
+            raise RobotFileError(source, f"{key}.bounds", "bounds need a param on the same element")
+        bounds = _interval(source, f"{key}.bounds", raw["bounds"], strict=False)
+    return ChainElement(transform, value, joint, direction, limits, param, bounds)
+
+
+def robot_from_dict(document, source="<robot>"):
+    """Validate a parsed robot document and build the :class:`~model.robot.Robot`."""
+    from .robot import Robot
+
+    if not isinstance(document, dict):
+        raise RobotFileError(source, "document", "expected a TOML table")
+    unknown = set(document) - _TOP_KEYS
+    if unknown:
+        raise RobotFileError(source, sorted(unknown)[0], f"unknown key; allowed: {', '.join(sorted(_TOP_KEYS))}")
+    if document.get("schema_version") != 1:
+        raise RobotFileError(source, "schema_version",
+                             f"expected schema_version = 1, got {document.get('schema_version')!r}")
+    name = document.get("name")
+    if not isinstance(name, str) or not name:
+        raise RobotFileError(source, "name", "missing robot name")
+    description = document.get("description", "")
+    if not isinstance(description, str):
+        raise RobotFileError(source, "description", "expected a string")
+    known = document.get("known", [])
+    if not isinstance(known, list) or any(g not in _KNOWN_GROUPS for g in known):
+        raise RobotFileError(source, "known", f"expected a list of \"base\", \"tool\", got {known!r}")
+
+    chain_raw = document.get("chain")
+    if not isinstance(chain_raw, list) or not chain_raw:
+        raise RobotFileError(source, "chain", "missing chain: a list of elementary transforms")
+    chain = [_element(source, i, raw) for i, raw in enumerate(chain_raw)]
+
+    joints = sorted(e.joint for e in chain if e.joint is not None)
+    if not joints:
+        raise RobotFileError(source, "chain", "no joint element")
+    seen = set()
+    for i, e in enumerate(chain):
+        if e.joint is not None:
+            if e.joint in seen:
+                raise RobotFileError(source, f"chain[{i}].joint", f"joint {e.joint} appears twice")
+            seen.add(e.joint)
+    for k in range(1, max(joints) + 1):
+        if k not in seen:
+            raise RobotFileError(source, "chain", f"joint index gap: joint {k} is missing "
+                                                  f"(joints must be numbered 1..{max(joints)})")
+    names = set()
+    for i, e in enumerate(chain):
+        if e.param is not None:
+            if e.param in names:
+                raise RobotFileError(source, f"chain[{i}].param", f"duplicate parameter name {e.param!r}")
+            names.add(e.param)
+    n_joints = len(joints)
+
+    if "tool_points" not in document:
+        raise RobotFileError(source, "tool_points", "missing reference points [[x, y, z], ...] in mm")
+    tp = document["tool_points"]
+    if not isinstance(tp, list) or not tp:
+        raise RobotFileError(source, "tool_points", "expected a non-empty list of [x, y, z]")
+    tool_points = [_vector(source, f"tool_points[{i}]", p, 3) for i, p in enumerate(tp)]
+    if "tcp" in document:
+        tcp = _vector(source, "tcp", document["tcp"], 3)
+    else:
+        tcp = [sum(c) / len(tool_points) for c in zip(*tool_points)]
+    test_pose = None
+    if "test_pose" in document:
+        test_pose = _vector(source, "test_pose", document["test_pose"], n_joints)
+    workcell = None
+    if "workcell" in document:
+        wc = document["workcell"]
+        if not isinstance(wc, dict) or set(wc) != {"min", "max"}:
+            raise RobotFileError(source, "workcell", "expected { min = [x, y, z], max = [x, y, z] } in mm")
+        lo = _vector(source, "workcell.min", wc["min"], 3)
+        hi = _vector(source, "workcell.max", wc["max"], 3)
+        if any(a >= b for a, b in zip(lo, hi)):
+            raise RobotFileError(source, "workcell", "reversed box: min must be below max on every axis")
+        workcell = (lo, hi)
+    return Robot(
+        name=name, description=description, chain=tuple(chain), tool_points=tool_points,
+        tcp=tcp, test_pose=test_pose, workcell=workcell, known=tuple(known), source=source,
+    )
+
+
+def robot_to_dict(robot):
+    """The robot as a TOML/JSON-ready document following SPEC's schema."""
+    chain = []
+    for e in robot.chain:
+        item = {"T": e.transform}
+        if e.joint is None or e.value != 0.0:
+            item["value"] = float(e.value)
+        if e.joint is not None:
+            item["joint"] = int(e.joint)
+            if e.direction != 1.0:
+                item["direction"] = int(e.direction)
+            item["limits"] = [float(v) for v in e.limits]
+        if e.param is not None:
+            item["param"] = e.param
+        if e.bounds is not None:
+            item["bounds"] = [float(v) for v in e.bounds]
+        chain.append(item)
+    document = {
+        "schema_version": 1,
+        "name": robot.name,
+        "description": robot.description,
+        "known": list(robot.known),
+        "tool_points": [[float(v) for v in p] for p in robot.tool_points],
+        "tcp": [float(v) for v in robot.tcp],
+    }
+    if robot.test_pose is not None:
+        document["test_pose"] = [float(v) for v in robot.test_pose]
+    if robot.workcell is not None:
+        document["workcell"] = {"min": [float(v) for v in robot.workcell[0]],
+                                "max": [float(v) for v in robot.workcell[1]]}
+    document["chain"] = chain
+    return document
+
+
+def dump_robot_toml(robot):
+    """SPEC's TOML text of ``robot`` (chain as inline tables, one per line)."""
+    import tomli_w
+
+    document = robot_to_dict(robot)
+    chain = document.pop("chain")
+    head = tomli_w.dumps(document)
+    lines = [head.rstrip("\n"), "", "chain = ["]
+    for item in chain:
+        # tomli_w formats each value; the inline table layout is ours.
+        parts = [f"{k} = {tomli_w.dumps({'v': v}).split('=', 1)[1].strip()}" for k, v in item.items()]
+        lines.append("  { " + ", ".join(parts) + " },")
+    lines.append("]")
+    return "\n".join(lines) + "\n"
