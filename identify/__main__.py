@@ -1,11 +1,52 @@
-"""``python -m identify`` (not built yet)."""
+"""``python -m identify MEAS.csv ...`` and ``python -m identify compensate TARGETS.csv ...`` (SPEC)."""
 
+import argparse
 import sys
+
+__all__ = ["get_argument_parser", "get_compensate_parser", "main"]
+
+
+def get_argument_parser():
+    p = argparse.ArgumentParser(prog="python -m identify",
+                                description="Identify robot geometry, stations and tool points from measurements. "
+                                            "'python -m identify compensate -h' for compensation.")
+    p.add_argument("measurements", metavar="MEAS.csv")
+    p.add_argument("--robot", default="kr270", help="built-in name or robot TOML file (default kr270)")
+    p.add_argument("-o", "--output", default="result.json", metavar="result.json", help="report to write (default result.json)")
+    p.add_argument("--known", default=None, metavar="G", help="none, base, tool or base,tool (default: robot file)")
+    p.add_argument("--fix", default="", metavar="NAMES", help="comma-separated parameters held at nominal")
+    p.add_argument("--bounds", default=None, metavar="FILE", help="TOML name = [lo, hi] on deviations")
+    p.add_argument("--method", default="joint", choices=["joint", "two-step"], help="default joint")
+    p.add_argument("--qp-solver", default="clarabel", metavar="NAME", help="qpsolvers backend (default clarabel)")
+    p.add_argument("--tracker-noise", default=None, metavar="A,B,C",
+                   help="radial std A mm, transverse std B mm + C um per m of distance")
+    p.add_argument("--sampling", type=int, default=0, metavar="N", help="sampling-based intervals from N samples")
+    p.add_argument("--validate", default=None, metavar="MEAS.csv", help="held-out measurements to check")
+    p.add_argument("--plots", default=None, metavar="DIR", help="write residual plots (PNG) here")
+    return p
+
+
+def get_compensate_parser():
+    p = argparse.ArgumentParser(prog="python -m identify compensate",
+                                description="Corrected joint targets from an identification result.")
+    p.add_argument("targets", metavar="TARGETS.csv")
+    p.add_argument("--result", required=True, metavar="result.json")
+    p.add_argument("-o", "--output", default=None, metavar="out.csv", help="CSV to write (default stdout)")
+    p.add_argument("--position-only", action="store_true", help="match the TCP alone, smallest joint change")
+    return p
 
 
 def main(argv=None):
-    print("python -m identify: not built yet", file=sys.stderr)
-    return 0
+    from model.cli_support import run_command
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "compensate":
+        args = get_compensate_parser().parse_args(argv[1:])
+        from .compensate_command import run
+        return run_command(run, args, "python -m identify compensate")
+    args = get_argument_parser().parse_args(argv)
+    from .identify_command import run
+    return run_command(run, args, "python -m identify")
 
 
 if __name__ == "__main__":
