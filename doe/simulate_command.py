@@ -1,0 +1,75 @@
+"""``python -m doe simulate PLAN.csv -o MEAS.csv ...``: one synthetic measurement campaign."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from model.cli_support import write_text_atomic
+from model.errors import UserError
+
+__all__ = ["run", "parse_number_list"]
+
+
+def parse_number_list(text, count, flag, what):
+    """``"a,b,c"`` -> tuple of ``count`` floats >= 0, or a UserError naming ``flag``."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UserError(f"{flag} {text!r}: expected {what}") from None
+    if len(values) != count or not all(np.isfinite(v) and v >= 0 for v in values):
+        raise UserError(f"{flag} {text!r}: expected {what}")
+    return values
+
+
+def run(args):
+    from model import load_robot
+
+    from .plan import read_plan
+    from .simulate import DEFAULT_DEVIATION_STD, simulate, truth_document
+    from identify.measurements import measurements_to_csv
+
+    robot = load_robot(args.robot)
+    plan = read_plan(args.plan, robot)
+    inside = robot.within_limits(plan.q)
+    if not np.all(inside):
+        k = int(np.flatnonzero(~inside)[0])
+        pid = plan.pose_ids[k] if plan.pose_ids else str(k + 1)
+        raise UserError(f"{args.plan}: pose {pid} is outside the joint limits of robot {robot.name}")
+    tracker = None
+    if args.tracker_noise is not None:
+        tracker = parse_number_list(args.tracker_noise, 3, "--tracker-noise",
+                                    "A,B,C >= 0 (radial mm, transverse mm, transverse um per m)")
+    sigma = 0.01 if args.sigma is None else args.sigma
+    if not np.isfinite(sigma) or sigma < 0:
+        raise UserError(f"--sigma {args.sigma}: expected a std >= 0 in mm")
+    deviation_std = DEFAULT_DEVIATION_STD
+    if args.deviation_std is not None:
+        deviation_std = parse_number_list(args.deviation_std, 2, "--deviation-std",
+                                          "MM,DEG >= 0 (std of length and angle deviations)")
+    for out in [args.output] + ([args.truth] if args.truth else []):
+        parent = Path(out).parent
+        if not parent.is_dir():
+            raise UserError(f"{out}: directory {parent} does not exist")
+    rng = np.random.default_rng(args.seed)
+    measurements, truth = simulate(robot, plan, rng=rng, sigma=sigma, tracker_noise=tracker,
+                                   deviation_std=deviation_std, stations=args.stations,
+                                   missing=args.missing)
+    noise = (f"sigma {sigma} mm" if tracker is None else
+             f"tracker noise radial {tracker[0]} mm, transverse {tracker[1]} mm + {tracker[2]} um/m")
+    comment = (f"simulated by python -m doe simulate {args.plan} --robot {args.robot} --seed {args.seed}\n"
+               f"{noise}; deviation std {deviation_std[0]} mm, {deviation_std[1]} deg; "
+               f"{args.stations} station(s); {truth.info['rows_dropped']} point(s) missing")
+    csv_text = measurements_to_csv(measurements, comment=comment)
+    truth_text = None
+    if args.truth:
+        doc = truth_document(truth)
+        doc["simulation"].update({"plan": str(args.plan), "seed": args.seed})
+        truth_text = json.dumps(doc, indent=2) + "\n"
+    write_text_atomic(args.output, csv_text)
+    if truth_text is not None:
+        write_text_atomic(args.truth, truth_text)
+    print(f"{args.output}: {measurements.n_configs} measurements, {measurements.n_rows} points "
+          f"({truth.info['rows_dropped']} missing), {len(measurements.station_ids)} station(s), {noise}"
+          + (f"; true values in {args.truth}" if args.truth else ""))
+    return 0
