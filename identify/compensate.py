@@ -1,0 +1,338 @@
+r"""Off-line compensation (paper Section 2, Step 5): corrected joint targets.
+
+For a joint target q of the nominal program, the corrected joints q' make the
+identified robot put the measurement tool where the nominal robot would:
+
+.. math::
+    R_F^{id}(q')\,R_u = R_F^{nom}(q), \qquad
+    o_F^{id}(q') + R_F^{id}(q')\,c^{id} = o_F^{nom}(q) + R_F^{nom}(q)\,c
+
+with :math:`(R_u, t_u)` the rigid motion carrying the nominal reference points
+to their estimates (Kabsch) and :math:`c^{id} = t_u + R_u c` the TCP moved with
+them (SPEC, The TCP). Solved by Newton's method on the 6-D pose error with the
+flange Jacobian. With ``position_only`` the TCP alone is matched, with the
+smallest joint change:
+
+.. math:: \min_{q'} \|q' - q\|^2 \quad\text{s.t.}\quad p_{TCP}^{id}(q') = p_{TCP}^{nom}(q)
+
+(Gauss-Newton projections: :math:`q_{k+1} = q + J^+\,(e_k + J\,(q_k - q))`).
+
+The predicted remaining TCP error at q' is
+:math:`\sqrt{\mathrm{trace}(J_0\,C\,J_0^T)}` with :math:`J_0 = \partial p_{TCP}(q')/\partial x`
+over the unknowns and C their covariance from the identification.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from model.errors import DataFileError, UserError
+from model.rotations import skew, vector_from_rotation
+from model.tool import rigid_fit
+from model.unknowns import POINT_SUFFIXES, STATION_SUFFIXES, Unknowns, test_pose_jacobian
+
+__all__ = ["CalibratedModel", "CompensationResult", "TargetError", "model_from_result",
+           "compensate", "predicted_tcp_error", "generic_rank"]
+
+
+class TargetError(UserError):
+    """A target that cannot be corrected (out of limits, singular, unreachable).
+
+    ``row`` is the 0-based index of the target among those given.
+    """
+
+    def __init__(self, row, message):
+        self.row = row
+        self.message = message
+        super().__init__(f"target {row + 1}: {message}")
+
+
+@dataclass(frozen=True, eq=False)
+class CalibratedModel:
+    """The nominal robot with what an identification (or a truth) says about it.
+
+    Attributes
+    ----------
+    nominal : Robot
+    deviations : array, shape (n_params,), [mm or deg]
+    tool_points : array, shape (n_points, 3), [mm]
+        Estimated reference points in F.
+    unknowns : Unknowns or None
+        Layout of ``covariance``.
+    covariance : array, shape (n_x, n_x), [mm, deg] or None
+    """
+
+    nominal: object
+    deviations: np.ndarray
+    tool_points: np.ndarray
+    unknowns: Unknowns | None = None
+    covariance: np.ndarray | None = None
+
+    @property
+    def tool_motion(self):
+        """(R_u (3, 3), t_u (3,) [mm]): rigid motion from the nominal to the estimated points, in F."""
+        return rigid_fit(self.nominal.tool_points, self.tool_points)
+
+    @property
+    def tcp(self):
+        """The TCP moved with the estimated points [mm, in F]."""
+        R_u, t_u = self.tool_motion
+        return t_u + R_u @ self.nominal.tcp
+
+    def identified_robot(self):
+        """Nominal plus deviations, estimated tool points, moved TCP."""
+        return self.nominal.with_deviations(self.deviations).replace(tool_points=self.tool_points,
+                                                                     tcp=self.tcp)
+
+
+@dataclass(frozen=True, eq=False)
+class CompensationResult:
+    """Corrected joints of each target.
+
+    Attributes
+    ----------
+    q : array, shape (K, n_joints), [deg or mm]
+        Corrected joint values.
+    targets : array, shape (K, n_joints), [deg or mm]
+    tcp_error : array, shape (K,), [mm]
+        Distance of the identified robot's TCP at ``q`` from the nominal TCP target
+        (a convergence check, ~1e-9 mm).
+    orientation_error : array, shape (K,), [deg]
+        Angle between the identified tool orientation at ``q`` and the target
+        (not matched with ``position_only``).
+    iterations : array of int, shape (K,)
+    """
+
+    q: np.ndarray
+    targets: np.ndarray
+    tcp_error: np.ndarray
+    orientation_error: np.ndarray
+    iterations: np.ndarray
+
+
+def _document_key(document, key, path):
+    if key not in document:
+        raise DataFileError(path, f"missing key {key!r}: not an identification result (result.json)")
+    return document[key]
+
+
+def model_from_result(document, path="result.json"):
+    """A :class:`CalibratedModel` from a result.json (or truth.json) document.
+
+    Uses ``robot`` (the nominal robot document), ``parameters`` (deviations),
+    ``tool_points`` (estimates) and ``covariance`` (``names``, ``matrix``) when present.
+    """
+    from model.robot_file import robot_from_dict
+
+    if not isinstance(document, dict):
+        raise DataFileError(path, "expected a JSON object (result.json)")
+    robot = robot_from_dict(_document_key(document, "robot", path), source=f"{path}: robot")
+    deviations = np.zeros(len(robot.parameter_names))
+    parameters = _document_key(document, "parameters", path)
+    try:
+        for item in parameters:
+            deviations[robot.parameter_index(item["name"])] = float(item["deviation"])
+    except (TypeError, KeyError, ValueError) as e:
+        raise DataFileError(path, f"parameters: expected a list of {{name, deviation, ...}} ({e})") from None
+    except UserError as e:
+        raise DataFileError(path, f"parameters: {e}") from None
+    tool_points = robot.tool_points.copy()
+    try:
+        for item in _document_key(document, "tool_points", path):
+            j = int(item["point"])
+            if not 1 <= j <= robot.n_points:
+                raise DataFileError(path, f"tool_points: point {j} is not a reference point of "
+                                          f"robot {robot.name} (1..{robot.n_points})")
+            tool_points[j - 1] = np.asarray(item["estimate"], dtype=float).reshape(3)
+    except (TypeError, KeyError, ValueError) as e:
+        raise DataFileError(path, f"tool_points: expected a list of {{point, estimate: [x, y, z]}} ({e})") from None
+    if not (np.all(np.isfinite(deviations)) and np.all(np.isfinite(tool_points))):
+        raise DataFileError(path, "parameters or tool_points: values must be finite")
+    unknowns = covariance = None
+    block = document.get("covariance")
+    if block is not None:
+        try:
+            names = tuple(block["names"])
+            covariance = np.asarray(block["matrix"], dtype=float)
+        except (TypeError, KeyError, ValueError) as e:
+            raise DataFileError(path, f"covariance: expected {{names, matrix}} ({e})") from None
+        unknowns = _unknowns_from_names(robot, names, path)
+        if covariance.shape != (len(names), len(names)) or not np.all(np.isfinite(covariance)):
+            raise DataFileError(path, f"covariance: matrix must be finite and {len(names)} x {len(names)}")
+    return CalibratedModel(robot, deviations, tool_points, unknowns, covariance)
+
+
+def _unknowns_from_names(robot, names, path):
+    parameters = tuple(n for n in names if "." not in n)
+    stations, points = [], []
+    for n in names:
+        if "." not in n:
+            continue
+        head, suffix = n.rsplit(".", 1)
+        if suffix in STATION_SUFFIXES and head not in stations:
+            stations.append(head)
+        elif suffix in POINT_SUFFIXES and head.startswith("t") and head[1:].isdigit():
+            j = int(head[1:])
+            if j not in points:
+                points.append(j)
+    unknowns = Unknowns(parameters, tuple(stations), tuple(points))
+    if unknowns.names != tuple(names):
+        raise DataFileError(path, "covariance: names are not in the order (parameters, stations, tool points)")
+    for n in parameters:
+        if n not in robot.parameter_names:
+            raise DataFileError(path, f"covariance: {n!r} is not a parameter of robot {robot.name}")
+    for j in points:
+        if not 1 <= j <= robot.n_points:
+            raise DataFileError(path, f"covariance: t{j} is not a reference point of robot {robot.name}")
+    return unknowns
+
+
+def generic_rank(robot, position_only, *, n_configs=8, seed=0, rtol=1e-8):
+    """Rank of the task Jacobian at random configurations (6-D pose or TCP position)."""
+    from model.identifiability import random_configurations
+
+    q = random_configurations(robot, n_configs, np.random.default_rng(seed))
+    A = _task_jacobian(robot, q, position_only, orientation_length=1000.0)
+    s = np.linalg.svd(A, compute_uv=False)
+    return int(np.max(np.sum(s > rtol * s[:, :1], axis=1)))
+
+
+def _task_jacobian(robot, q, position_only, orientation_length):
+    """Rows d(TCP)/dq [mm/deg] (and L * d(orientation)/dq [mm/deg]): shape (K, 3 or 6, n_joints)."""
+    Jf = robot.flange_joint_jacobian(q)
+    R, _ = robot.flange_pose(q)
+    r = R @ robot.tcp                                          # (K, 3)
+    J_tcp = Jf[:, :3] - skew(r) @ Jf[:, 3:]
+    if position_only:
+        return J_tcp
+    return np.concatenate([J_tcp, orientation_length * Jf[:, 3:]], axis=1)
+
+
+def compensate(model, q, *, position_only=False, max_iterations=50, position_tolerance=1e-9,
+               orientation_tolerance=1e-11, singular_tolerance=1e-3, orientation_length=1000.0,
+               check_limits=True):
+    r"""Corrected joints of each nominal target ``q`` (see the module docstring).
+
+    Parameters
+    ----------
+    model : CalibratedModel
+    q : array, shape (K, n_joints), [deg or mm]
+        Joint targets of the nominal program.
+    position_only : bool
+        Match the TCP alone, with the smallest joint change.
+    max_iterations : int
+    position_tolerance : float, [mm]
+        TCP error at which the iteration stops.
+    orientation_tolerance : float, [rad]
+        Orientation error at which the iteration stops (full pose).
+    singular_tolerance : float
+        A target is near singular when the smallest of the generic-rank singular
+        values of the task Jacobian (orientation rows times ``orientation_length``)
+        is below this fraction of the largest, at the target or at the correction.
+    orientation_length : float, [mm]
+        Length that makes orientation rows comparable with position rows.
+    check_limits : bool
+        Raise when a correction leaves the joint limits.
+
+    Returns
+    -------
+    CompensationResult
+
+    Raises
+    ------
+    TargetError
+        Naming the target: out of limits, near a singularity, or unreachable
+        (no convergence; e.g. a full pose for a robot with fewer than 6 joints).
+    """
+    nominal = model.nominal
+    identified = model.identified_robot()
+    q = nominal.check_joints(q)
+    K, n = q.shape
+    R_u, _ = model.tool_motion
+    R_nom, o_nom = nominal.flange_pose(q)
+    tcp_goal = o_nom + R_nom @ nominal.tcp                     # (K, 3)
+    R_goal = R_nom @ R_u.T                                      # flange orientation wanted
+    rank = generic_rank(nominal, position_only)
+
+    inside = nominal.within_limits(q)
+    for k in np.flatnonzero(~inside):
+        raise TargetError(int(k), _limits_message(nominal, q[k], "target"))
+    _check_singular(nominal, q, position_only, rank, singular_tolerance, orientation_length, "target")
+
+    qc = q.copy()
+    iterations = np.zeros(K, dtype=int)
+    active = np.ones(K, dtype=bool)
+    for it in range(max_iterations + 1):
+        R_c, o_c = identified.flange_pose(qc)
+        e_p = tcp_goal - (o_c + R_c @ identified.tcp)
+        e_r = np.array([vector_from_rotation(Rg @ Rc.T) for Rg, Rc in zip(R_goal, R_c)])
+        err_p = np.linalg.norm(e_p, axis=1)
+        err_r = np.linalg.norm(e_r, axis=1)
+        done = err_p <= position_tolerance
+        if not position_only:
+            done &= err_r <= orientation_tolerance
+        active = ~done
+        if not np.any(active) or it == max_iterations:
+            break
+        iterations[active] += 1
+        idx = np.flatnonzero(active)
+        A = _task_jacobian(identified, qc[idx], position_only, orientation_length)
+        if position_only:
+            b = e_p[idx] + np.einsum("kij,kj->ki", A, qc[idx] - q[idx])
+            for i, k in enumerate(idx):
+                qc[k] = q[k] + np.linalg.lstsq(A[i], b[i], rcond=1e-12)[0]
+        else:
+            b = np.concatenate([e_p[idx], orientation_length * e_r[idx]], axis=1)
+            for i, k in enumerate(idx):
+                qc[k] = qc[k] + np.linalg.lstsq(A[i], b[i], rcond=1e-12)[0]
+    for k in np.flatnonzero(active):
+        what = "TCP" if position_only else "tool pose"
+        hint = "" if position_only or n >= 6 else f" (a robot with {n} joints cannot match a full pose; " \
+                                                   "use --position-only)"
+        raise TargetError(int(k), f"the identified robot cannot reach the nominal {what} "
+                                  f"(error {err_p[k]:.3g} mm, {np.degrees(err_r[k]):.3g} deg after "
+                                  f"{max_iterations} iterations){hint}")
+    if check_limits:
+        inside = nominal.within_limits(qc)
+        for k in np.flatnonzero(~inside):
+            raise TargetError(int(k), _limits_message(nominal, qc[k], "corrected joints"))
+    _check_singular(identified, qc, position_only, rank, singular_tolerance, orientation_length,
+                    "corrected joints")
+    return CompensationResult(qc, q, err_p, np.degrees(err_r), iterations)
+
+
+def _limits_message(robot, qk, what):
+    lim = robot.joint_limits
+    for j, (v, (lo, hi)) in enumerate(zip(qk, lim)):
+        if v < lo - 1e-9 or v > hi + 1e-9:
+            return f"{what} q{j + 1} = {v:.6f} outside the joint limits [{lo:g}, {hi:g}]"
+    return f"{what} outside the joint limits"
+
+
+def _check_singular(robot, q, position_only, rank, tolerance, orientation_length, what):
+    A = _task_jacobian(robot, q, position_only, orientation_length)
+    s = np.linalg.svd(A, compute_uv=False)
+    ratio = s[:, rank - 1] / s[:, 0]
+    for k in np.flatnonzero(ratio < tolerance):
+        raise TargetError(int(k), f"{what} near a singularity (singular value ratio {ratio[k]:.2g} "
+                                  f"< {tolerance:g}); move the target away from it")
+
+
+def predicted_tcp_error(model, q):
+    r"""Predicted RMS TCP error left at ``q``: :math:`\sqrt{\mathrm{trace}(J_0 C J_0^T)}` [mm].
+
+    Parameters
+    ----------
+    model : CalibratedModel (with ``covariance``)
+    q : array, shape (K, n_joints), [deg or mm]
+
+    Returns
+    -------
+    array, shape (K,), [mm]
+    """
+    if model.covariance is None:
+        raise UserError("the identification result has no covariance: cannot predict the remaining error")
+    J0 = test_pose_jacobian(model.nominal, q, model.unknowns, deviations=model.deviations,
+                            tool_points=model.tool_points)
+    var = np.einsum("kia,ab,kib->k", J0, model.covariance, J0)
+    return np.sqrt(np.clip(var, 0.0, None))

@@ -1,0 +1,112 @@
+"""``python -m identify compensate TARGETS.csv --result result.json [-o out.csv] [--position-only]``.
+
+TARGETS.csv has a header with the columns ``q1..qN`` (deg, the robot's joint
+count; ``#`` lines are comments); other columns (an id, ``repeats``...) are
+copied through. The output has the same columns with ``q1..qN`` corrected,
+followed by ``error``: the predicted RMS TCP error left [mm].
+"""
+
+import csv
+import io
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from model.cli_support import write_text_atomic
+from model.errors import DataFileError
+
+__all__ = ["run", "read_targets", "read_result"]
+
+
+def read_result(path):
+    """The :class:`~identify.compensate.CalibratedModel` of a result.json (or truth.json)."""
+    from .compensate import model_from_result
+
+    path = Path(path)
+    if not path.is_file():
+        raise DataFileError(path, "no such result file; run python -m identify first")
+    try:
+        document = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DataFileError(path, f"not a readable JSON result ({e})") from None
+    model = model_from_result(document, str(path))
+    if model.covariance is None:
+        raise DataFileError(path, "missing key 'covariance': the predicted error needs the "
+                                  "identification's covariance; rerun python -m identify")
+    return model
+
+
+def read_targets(path, robot):
+    """Header, rows (list of cells), their 1-based lines, and q (K, n_joints) [deg or mm]."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataFileError(path, "no such targets file")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise DataFileError(path, f"cannot be read ({e})") from None
+    rows = [(i, [c.strip() for c in r]) for i, r in enumerate(csv.reader(text.splitlines()), 1)
+            if r and not r[0].lstrip().startswith("#")]
+    names = [f"q{k}" for k in range(1, robot.n_joints + 1)]
+    if not rows:
+        raise DataFileError(path, f"empty file; expected a header with {','.join(names)}")
+    line, header = rows[0]
+    missing = [n for n in names if n not in header]
+    if missing:
+        raise DataFileError(path, f"header lacks column(s) {','.join(missing)}: robot {robot.name} "
+                                  f"needs {','.join(names)}", line)
+    extra_q = [h for h in header if h.startswith("q") and h[1:].isdigit() and h not in names]
+    if extra_q:
+        raise DataFileError(path, f"column {extra_q[0]}: robot {robot.name} has {robot.n_joints} joints", line)
+    cols = [header.index(n) for n in names]
+    q, body, lines = [], [], []
+    for line, r in rows[1:]:
+        if len(r) != len(header):
+            raise DataFileError(path, f"expected {len(header)} cells, got {len(r)}", line)
+        try:
+            values = [float(r[c]) for c in cols]
+        except ValueError:
+            raise DataFileError(path, "joint values must be numbers in deg", line) from None
+        if not all(math.isfinite(v) for v in values):
+            raise DataFileError(path, "joint values must be finite", line)
+        q.append(values)
+        body.append(r)
+        lines.append(line)
+    if not q:
+        raise DataFileError(path, "no target rows")
+    return header, body, lines, np.array(q)
+
+
+def run(args):
+    from .compensate import TargetError, compensate, predicted_tcp_error
+
+    model = read_result(args.result)
+    robot = model.nominal
+    header, body, lines, q = read_targets(args.targets, robot)
+    try:
+        result = compensate(model, q, position_only=args.position_only)
+    except TargetError as e:
+        raise DataFileError(args.targets, e.message, lines[e.row]) from None
+    error = predicted_tcp_error(model, result.q)
+    cols = {f"q{k}": k - 1 for k in range(1, robot.n_joints + 1)}
+    out_header = [h for h in header if h != "error"] + ["error"]
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(out_header)
+    for r, qk, ek in zip(body, result.q, error):
+        cells = []
+        for h, c in zip(header, r):
+            if h == "error":
+                continue
+            cells.append(f"{qk[cols[h]]:.9f}" if h in cols else c)
+        writer.writerow(cells + [f"{ek:.6f}"])
+    if args.output:
+        write_text_atomic(args.output, buf.getvalue())
+        print(f"{args.output}: {len(body)} corrected target(s); predicted TCP error "
+              f"{np.min(error):.4f} to {np.max(error):.4f} mm", file=sys.stderr)
+    else:
+        sys.stdout.write(buf.getvalue())
+    return 0
