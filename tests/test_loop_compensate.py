@@ -1,0 +1,172 @@
+"""``identify compensate``: the corrected joints put the tool where the nominal robot would."""
+
+import json
+
+import numpy as np
+import pytest
+
+import model
+from doe.plan import Plan
+from doe.simulate import simulate, truth_document
+from identify.__main__ import main as identify_main
+from identify.compensate import CalibratedModel, TargetError, compensate, model_from_result, \
+    predicted_tcp_error
+from model.unknowns import Unknowns
+
+TARGETS = np.array([[76.7, -56.9, 89.3, 45.1, 76.0, 57.2],
+                    [0.0, -90.0, 90.0, 0.0, 45.0, 0.0],
+                    [-120.0, -30.0, 20.0, 150.0, -80.0, 170.0]])
+PLAN = Plan(TARGETS, np.array([1, 1, 1]))
+
+
+@pytest.fixture
+def kr270():
+    return model.load_robot("kr270")
+
+
+def _tcp(robot, q):
+    return robot.positions(q, points=robot.tcp[None, :])[:, 0]
+
+
+def _true_model(robot, seed, **kwargs):
+    _, truth = simulate(robot, PLAN, rng=np.random.default_rng(seed), **kwargs)
+    return truth, model_from_result(json.loads(json.dumps(truth_document(truth))))
+
+
+def test_zero_deviations_and_nominal_tool_leave_targets_unchanged(kr270):
+    unknowns = Unknowns.build(kr270)
+    m = CalibratedModel(kr270, np.zeros(18), kr270.tool_points.copy(), unknowns,
+                        np.zeros((unknowns.size, unknowns.size)))
+    for position_only in (False, True):
+        r = compensate(m, TARGETS, position_only=position_only)
+        np.testing.assert_allclose(r.q, TARGETS, atol=1e-12)
+        assert np.all(r.iterations == 0)
+    np.testing.assert_array_equal(predicted_tcp_error(m, TARGETS), 0.0)
+
+
+def test_compensation_with_the_true_model_puts_the_true_tool_on_target(kr270):
+    truth, m = _true_model(kr270, seed=4)
+    true_robot = truth.true_robot()
+    r = compensate(m, TARGETS)
+    assert np.max(np.abs(r.q - TARGETS)) > 0.01          # a real correction
+    np.testing.assert_allclose(_tcp(true_robot, r.q), _tcp(kr270, TARGETS), atol=1e-6)
+    # Orientation: the true tool (its least-squares rigid frame) has the nominal orientation.
+    R_u, _ = model.tool.rigid_fit(kr270.tool_points, truth.tool_points)
+    R_true, _ = true_robot.flange_pose(r.q)
+    R_nom, _ = kr270.flange_pose(TARGETS)
+    np.testing.assert_allclose(R_true @ R_u, R_nom, atol=1e-12)
+    # Uncompensated, the true TCP is far from the target.
+    assert np.min(np.linalg.norm(_tcp(true_robot, TARGETS) - _tcp(kr270, TARGETS), axis=1)) > 0.1
+
+
+def test_position_only_matches_the_tcp_with_the_smallest_joint_change(kr270):
+    truth, m = _true_model(kr270, seed=5)
+    true_robot = truth.true_robot()
+    r = compensate(m, TARGETS, position_only=True)
+    goal = _tcp(kr270, TARGETS)
+    np.testing.assert_allclose(_tcp(true_robot, r.q), goal, atol=1e-6)
+    full = compensate(m, TARGETS)
+    rng = np.random.default_rng(0)
+    for k in range(len(TARGETS)):
+        change = np.linalg.norm(r.q[k] - TARGETS[k])
+        assert change < np.linalg.norm(full.q[k] - TARGETS[k])
+        # Alternatives that reach the same TCP: move along the null space of the TCP Jacobian
+        # at the solution and project back onto the constraint from there.
+        J = true_robot.joint_jacobian(r.q[k:k + 1], points=true_robot.tcp[None])[0, 0]
+        null = np.linalg.svd(J)[2][3:]
+        for _ in range(5):
+            alt = r.q[k] + 0.05 * rng.normal(size=3) @ null
+            for _ in range(20):
+                e = goal[k] - _tcp(true_robot, alt[None])[0]
+                Jk = true_robot.joint_jacobian(alt[None], points=true_robot.tcp[None])[0, 0]
+                alt = alt + np.linalg.lstsq(Jk, e, rcond=None)[0]
+            assert np.linalg.norm(goal[k] - _tcp(true_robot, alt[None])[0]) < 1e-8
+            assert np.linalg.norm(alt - TARGETS[k]) > change
+
+
+def test_predicted_error_is_the_propagated_covariance(kr270):
+    # px1 is a pure translation: dTCP/dpx1 is a unit vector, so the error is its std.
+    unknowns = Unknowns.build(kr270)
+    C = np.zeros((unknowns.size, unknowns.size))
+    C[unknowns.index("px1"), unknowns.index("px1")] = 0.03 ** 2
+    m = CalibratedModel(kr270, np.zeros(18), kr270.tool_points.copy(), unknowns, C)
+    np.testing.assert_allclose(predicted_tcp_error(m, TARGETS), 0.03, rtol=1e-12)
+    # A tool point's std moves the centroid TCP by 1/3 of it along each axis.
+    C = np.zeros((unknowns.size, unknowns.size))
+    C[unknowns.point_slice(2), unknowns.point_slice(2)] = np.eye(3) * 0.06 ** 2
+    m = CalibratedModel(kr270, np.zeros(18), kr270.tool_points.copy(), unknowns, C)
+    np.testing.assert_allclose(predicted_tcp_error(m, TARGETS[:1]), np.sqrt(3) * 0.02, rtol=1e-6)
+
+
+def test_targets_out_of_limits_singular_or_unreachable_raise(kr270):
+    m = CalibratedModel(kr270, kr270.deviation_vector({"dq2": 0.05}), kr270.tool_points.copy())
+    with pytest.raises(TargetError, match="target 2: target q2 = 10.* outside the joint limits"):
+        compensate(m, np.array([TARGETS[0], [0, 10, 90, 0, 45, 0]]))
+    # q2 at its lower limit: the dq2 correction pushes it out.
+    with pytest.raises(TargetError, match="target 1: corrected joints q2 = -145.05.* outside"):
+        compensate(m, np.array([[0, -145, 90, 0, 45, 0]]))
+    with pytest.raises(TargetError, match="near a singularity"):
+        compensate(m, np.array([[0, -90, 90, 0, 0.0, 0]]))
+    # The wrist singularity does not matter for the TCP position alone.
+    compensate(m, np.array([[0, -90, 90, 0, 0.0, 0]]), position_only=True)
+    planar = model.load_robot("planar2r")
+    m2 = CalibratedModel(planar, np.array([0.5, -0.3]), planar.tool_points.copy())
+    with pytest.raises(TargetError, match="use --position-only"):
+        compensate(m2, np.array([[-45.0, 20.0]]))
+    r = compensate(m2, np.array([[-45.0, 20.0]]), position_only=True)
+    true_planar = planar.with_deviations(np.array([0.5, -0.3]))
+    np.testing.assert_allclose(_tcp(true_planar, r.q), _tcp(planar, np.array([[-45.0, 20.0]])), atol=1e-9)
+
+
+def _write_result(tmp_path, kr270, seed=4):
+    truth, _ = _true_model(kr270, seed)
+    path = tmp_path / "truth.json"
+    path.write_text(json.dumps(truth_document(truth)))
+    return truth, path
+
+
+def test_cli_writes_corrected_columns_and_error(tmp_path, kr270, capsys):
+    truth, result = _write_result(tmp_path, kr270)
+    targets = tmp_path / "targets.csv"
+    targets.write_text("# program\nid,q1,q2,q3,q4,q5,q6\n" +
+                       "".join(f"p{k},{','.join(str(v) for v in q)}\n" for k, q in enumerate(TARGETS)))
+    out = tmp_path / "out.csv"
+    assert identify_main(["compensate", str(targets), "--result", str(result), "-o", str(out)]) == 0
+    lines = out.read_text().splitlines()
+    assert lines[0] == "id,q1,q2,q3,q4,q5,q6,error"
+    q = np.array([[float(v) for v in line.split(",")[1:7]] for line in lines[1:]])
+    assert [line.split(",")[0] for line in lines[1:]] == ["p0", "p1", "p2"]
+    assert all(float(line.split(",")[-1]) == 0.0 for line in lines[1:])   # truth: zero covariance
+    np.testing.assert_allclose(_tcp(truth.true_robot(), q), _tcp(kr270, TARGETS), atol=1e-5)
+
+
+@pytest.mark.parametrize("row, message", [
+    ("0,10,90,0,45,0", "targets.csv:3: target q2 = 10"),
+    ("0,-90,90,0,0,0", "targets.csv:3: target near a singularity"),
+    ("0,-90,90,0,nan,0", "targets.csv:3: joint values must be finite"),
+    ("0,-90,90,0,45", "targets.csv:3: expected 6 cells"),
+])
+def test_cli_errors_name_the_row_exit_2_no_file(tmp_path, kr270, capsys, row, message):
+    _, result = _write_result(tmp_path, kr270)
+    targets = tmp_path / "targets.csv"
+    targets.write_text(f"q1,q2,q3,q4,q5,q6\n76.7,-56.9,89.3,45.1,76.0,57.2\n{row}\n")
+    out = tmp_path / "out.csv"
+    assert identify_main(["compensate", str(targets), "--result", str(result), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and message in err, err
+    assert not out.exists()
+
+
+def test_cli_result_without_covariance_or_bad_header(tmp_path, kr270, capsys):
+    _, result = _write_result(tmp_path, kr270)
+    doc = json.loads(result.read_text())
+    del doc["covariance"]
+    bare = tmp_path / "bare.json"
+    bare.write_text(json.dumps(doc))
+    targets = tmp_path / "targets.csv"
+    targets.write_text("q1,q2,q3,q4,q5,q6\n76.7,-56.9,89.3,45.1,76.0,57.2\n")
+    assert identify_main(["compensate", str(targets), "--result", str(bare)]) == 2
+    assert "covariance" in capsys.readouterr().err
+    targets.write_text("q1,q2,q3,q4,q5\n76.7,-56.9,89.3,45.1,76.0\n")
+    assert identify_main(["compensate", str(targets), "--result", str(result)]) == 2
+    assert "q6" in capsys.readouterr().err
