@@ -12,7 +12,8 @@ import numpy as np
 
 from .unknowns import Unknowns, measurement_jacobian
 
-__all__ = ["IdentifiabilityReport", "check_identifiability", "random_configurations"]
+__all__ = ["IdentifiabilityReport", "check_identifiability", "column_rank_report", "greedy_column_selection",
+           "random_configurations", "scaled_columns"]
 
 
 @dataclass
@@ -54,21 +55,97 @@ def random_configurations(robot, n, rng):
     return rng.uniform(lim[:, 0], lim[:, 1], size=(n, robot.n_joints))
 
 
+def scaled_columns(H):
+    r"""Columns of ``H`` scaled to unit norm: :math:`H D^{-1}`, :math:`D = \mathrm{diag}(\|h_k\|)`.
+
+    Zero columns stay zero. H : array, shape (n_rows, n_columns), any units.
+    """
+    H = np.asarray(H, dtype=float)
+    scale = np.linalg.norm(H, axis=0)
+    scale[scale == 0] = 1.0
+    return H / scale
+
+
+def column_rank_report(H, names, rtol=1e-9):
+    r"""Numerical column rank of ``H`` after column scaling, with the dependent combinations.
+
+    Rank = number of singular values :math:`s_k > \mathrm{rtol}\, s_1` of :math:`H D^{-1}`;
+    each missing rank is reported as a right singular vector of a small singular value.
+
+    Parameters
+    ----------
+    H : array, shape (n_rows, n_columns)
+        Stacked Jacobian [mm per unit of each unknown].
+    names : sequence of str, length n_columns
+    rtol : float
+        Relative singular-value threshold.
+
+    Returns
+    -------
+    IdentifiabilityReport
+    """
+    names = tuple(names)
+    _, s, Vt = np.linalg.svd(scaled_columns(H), full_matrices=False)
+    rank = int(np.sum(s > rtol * s[0])) if s.size and s[0] > 0 else 0
+    dependent = []
+    for v in Vt[rank:]:
+        v = v / np.linalg.norm(v)
+        if v[np.argmax(np.abs(v))] < 0:
+            v = -v
+        order = np.argsort(-np.abs(v))
+        dependent.append([(names[i], float(v[i])) for i in order if abs(v[i]) > 0.05])
+    return IdentifiabilityReport(names, rank, s, dependent)
+
+
+def greedy_column_selection(H, order=None, rtol=1e-8):
+    r"""Rank-revealing greedy column selection in a preference order.
+
+    Columns are visited in ``order``; column :math:`h_k` (unit-scaled) is kept when its
+    component orthogonal to the span of the columns kept so far,
+    :math:`\|(I - Q Q^T) h_k\|`, exceeds ``rtol``; otherwise it depends on them.
+    The kept columns are linearly independent and span every visited column.
+
+    Parameters
+    ----------
+    H : array, shape (n_rows, n_columns)
+    order : sequence of int, optional
+        Column indices, most preferred first (default 0, 1, ...).
+    rtol : float
+        Threshold on the orthogonal residual of a unit column.
+
+    Returns
+    -------
+    kept : list of int
+        Column indices kept, in visiting order.
+    residuals : dict int -> float
+        Orthogonal residual of every visited column when it was visited.
+    """
+    Hs = scaled_columns(H)
+    order = range(Hs.shape[1]) if order is None else order
+    basis = np.zeros((Hs.shape[0], 0))
+    kept, residuals = [], {}
+    for k in order:
+        r = Hs[:, k].copy()
+        for _ in range(2):  # Gram-Schmidt twice is enough for orthogonality to working precision
+            r -= basis @ (basis.T @ r)
+        norm = float(np.linalg.norm(r))
+        residuals[k] = norm
+        if norm > rtol:
+            kept.append(k)
+            basis = np.column_stack([basis, r / norm])
+    return kept, residuals
+
+
 def check_identifiability(robot, known=None, fix=(), n_configs=60, seed=0, rtol=1e-9, unknowns=None):
-    """Rank of the stacked, column-scaled measurement Jacobian at the nominal geometry."""
+    """Rank of the stacked, column-scaled measurement Jacobian at the nominal geometry.
+
+    ``n_configs`` configurations drawn uniformly within the joint limits
+    (``np.random.default_rng(seed)``); unknowns from ``known`` and ``fix``
+    (or given); see :func:`column_rank_report`.
+    """
     rng = np.random.default_rng(seed)
     if unknowns is None:
         unknowns = Unknowns.build(robot, known=known, fix=fix)
     q = random_configurations(robot, n_configs, rng)
     H = measurement_jacobian(robot, q, unknowns).reshape(-1, unknowns.size)
-    scale = np.linalg.norm(H, axis=0)
-    scale[scale == 0] = 1.0
-    _, s, Vt = np.linalg.svd(H / scale, full_matrices=False)
-    rank = int(np.sum(s > rtol * s[0])) if s.size else 0
-    dependent = []
-    names = unknowns.names
-    for v in Vt[rank:]:
-        v = v / np.linalg.norm(v)
-        order = np.argsort(-np.abs(v))
-        dependent.append([(names[i], float(v[i])) for i in order if abs(v[i]) > 0.05])
-    return IdentifiabilityReport(names, rank, s, dependent)
+    return column_rank_report(H, unknowns.names, rtol=rtol)
