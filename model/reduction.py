@@ -115,7 +115,7 @@ class CompleteModel:
 
 @dataclass
 class Reduction:
-    """Outcome of :func:`reduce_structure`.
+    r"""Outcome of :func:`reduce_structure`.
 
     Attributes
     ----------

@@ -17,7 +17,7 @@ import numpy as np
 from .errors import UnknownParameterError, UserError
 from .kinematics import DEG
 from .rotations import skew
-from .tool import tcp_sensitivity
+from .tool import moved_tcp, tcp_sensitivity
 
 __all__ = ["Unknowns", "parse_known", "measurement_jacobian", "test_pose_jacobian"]
 
@@ -164,21 +164,28 @@ def test_pose_jacobian(robot, q0, unknowns, *, deviations=None, tool_points=None
 
     Zero columns for the stations; tool-point columns :math:`R_F(q_0)\,\partial tcp/\partial u_j`
     as the TCP moves with the points.
+    With ``tool_points`` (current estimates [mm] in F) the TCP is the nominal one
+    moved with them (:func:`~model.tool.moved_tcp`), and the derivatives are taken there.
 
     Returns
     -------
     array, shape (K0, 3, unknowns.size)
     """
     q0 = robot.check_joints(q0)
-    u = robot.tool_points if tool_points is None else np.asarray(tool_points, float)
+    if tool_points is None:
+        u, tcp = robot.tool_points, robot.tcp
+    else:
+        # The TCP moved with the current points (SPEC); exact for a rigidly moved tool.
+        u = np.asarray(tool_points, float)
+        tcp = moved_tcp(robot.tool_points, robot.tcp, u)
     J0 = np.zeros((q0.shape[0], 3, unknowns.size))
     if unknowns.n_parameters:
-        J = robot.parameter_jacobian(q0, deviations, points=robot.tcp[None, :])[:, 0]
+        J = robot.parameter_jacobian(q0, deviations, points=tcp[None, :])[:, 0]
         cols = [robot.parameter_index(n) for n in unknowns.parameter_names]
         J0[:, :, unknowns.parameter_slice] = J[..., cols]
     if unknowns.point_indices:
         R_F, _ = robot.flange_pose(q0, deviations)
-        S = tcp_sensitivity(u, robot.tcp)
+        S = tcp_sensitivity(u, tcp)
         for j in unknowns.point_indices:
             J0[:, :, unknowns.point_slice(j)] = R_F @ S[:, j - 1, :]
     return J0
