@@ -22,6 +22,7 @@ The predicted remaining TCP error at q' is
 over the unknowns and C their covariance from the identification.
 """
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,14 +188,24 @@ def _unknowns_from_names(robot, names, path):
     return unknowns
 
 
+_GENERIC_RANK = weakref.WeakKeyDictionary()
+
+
 def generic_rank(robot, position_only, *, n_configs=8, seed=0, rtol=1e-8):
-    """Rank of the task Jacobian at random configurations (6-D pose or TCP position)."""
+    """Rank of the task Jacobian at random configurations (6-D pose or TCP position).
+
+    Cached per robot object (the robot is immutable).
+    """
     from model.identifiability import random_configurations
 
-    q = random_configurations(robot, n_configs, np.random.default_rng(seed))
-    A = _task_jacobian(robot, q, position_only, orientation_length=1000.0)
-    s = np.linalg.svd(A, compute_uv=False)
-    return int(np.max(np.sum(s > rtol * s[:, :1], axis=1)))
+    key = (bool(position_only), n_configs, seed, rtol)
+    cached = _GENERIC_RANK.setdefault(robot, {})
+    if key not in cached:
+        q = random_configurations(robot, n_configs, np.random.default_rng(seed))
+        A = _task_jacobian(robot, q, position_only, orientation_length=1000.0)
+        s = np.linalg.svd(A, compute_uv=False)
+        cached[key] = int(np.max(np.sum(s > rtol * s[:, :1], axis=1)))
+    return cached[key]
 
 
 def _task_jacobian(robot, q, position_only, orientation_length):

@@ -1,0 +1,96 @@
+"""``python -m doe evaluate PLAN.csv [--trials T] ...``: predicted and Monte-Carlo rho0."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from model.cli_support import parse_joint_values, parse_names, write_text_atomic
+from model.errors import UserError
+
+__all__ = ["run", "evaluation_document"]
+
+
+def evaluation_document(result, *, robot, plan, plan_path, test_poses, sigma, known, fix, seed,
+                        deviation_std):
+    """``evaluate.json`` (SPEC: ``rho0``, with trials ``mc_rho0``, ``mc_ci95``, ``trials``)."""
+    doc = {
+        "schema_version": 1,
+        "rho0": result.rho0,
+        "robot": robot.name,
+        "plan": str(plan_path),
+        "measurements": plan.measurements,
+        "poses": plan.poses,
+        "test_poses": [[float(v) for v in q] for q in np.atleast_2d(test_poses)],
+        "sigma": sigma,
+        "known": list(known),
+        "fix": list(fix),
+    }
+    if result.trials:
+        doc.update({
+            "mc_rho0": result.mc_rho0,
+            "mc_ci95": list(result.mc_ci95),
+            "trials": result.trials,
+            "failures": result.failures,
+            "uncompensated_rms": result.uncompensated_rms,
+            "mc_rho0_per_test_pose": [float(v) for v in np.sqrt(np.nanmean(result.errors ** 2, axis=0))],
+            "compensation": "position-only" if result.position_only else "full pose",
+            "deviation_std": list(deviation_std),
+            "seed": seed,
+            "time_s": result.time_s,
+        })
+    else:
+        doc["trials"] = 0
+    return doc
+
+
+def run(args):
+    from model import load_robot
+    from model.unknowns import parse_known
+
+    from .evaluate import ProgressBar, evaluate
+    from .plan import read_plan
+    from .simulate import DEFAULT_DEVIATION_STD
+
+    robot = load_robot(args.robot)
+    plan = read_plan(args.plan, robot)
+    inside = robot.within_limits(plan.q)
+    if not np.all(inside):
+        k = int(np.flatnonzero(~inside)[0])
+        pid = plan.pose_ids[k] if plan.pose_ids else str(k + 1)
+        raise UserError(f"{args.plan}: pose {pid} is outside the joint limits of robot {robot.name}")
+    known = robot.known if args.known is None else parse_known(args.known)
+    fix = parse_names(args.fix)
+    for name in fix:
+        robot.parameter_index(name)
+    if args.test_pose:
+        test_poses = np.array([parse_joint_values(t, robot.n_joints) for t in args.test_pose])
+    elif robot.test_pose is not None:
+        test_poses = robot.test_pose[None, :]
+    else:
+        raise UserError(f"robot {robot.name} has no test pose: give --test-pose=Q1,...,Q{robot.n_joints}")
+    if not np.isfinite(args.sigma) or args.sigma <= 0:
+        raise UserError(f"--sigma {args.sigma}: expected a std > 0 in mm")
+    if args.trials < 0:
+        raise UserError(f"--trials {args.trials}: expected a number of trials >= 0")
+    if args.report and not Path(args.report).parent.is_dir():
+        raise UserError(f"{args.report}: directory {Path(args.report).parent} does not exist")
+    progress = ProgressBar(args.trials) if args.trials else None
+    result = evaluate(robot, plan, test_poses=test_poses, sigma=args.sigma, known=known, fix=fix,
+                      trials=args.trials, seed=args.seed, progress=progress)
+    print(f"plan {args.plan}: {plan.measurements} measurements, {plan.poses} poses, sigma {args.sigma} mm")
+    print(f"rho0 predicted       {result.rho0:.6f} mm")
+    if result.trials:
+        lo, hi = result.mc_ci95
+        print(f"rho0 Monte Carlo     {result.mc_rho0:.6f} mm  (95% CI {lo:.6f} to {hi:.6f}, "
+              f"{result.trials} trials, {result.mc_rho0 / result.rho0 - 1:+.1%} vs predicted)")
+        print(f"uncompensated error  {result.uncompensated_rms:.6f} mm RMS")
+        if result.failures:
+            print(f"failed trials        {result.failures} (left out)", file=sys.stderr)
+    if args.report:
+        doc = evaluation_document(result, robot=robot, plan=plan, plan_path=args.plan, test_poses=test_poses,
+                                  sigma=args.sigma, known=known, fix=fix, seed=args.seed,
+                                  deviation_std=DEFAULT_DEVIATION_STD)
+        write_text_atomic(args.report, json.dumps(doc, indent=2) + "\n")
+    return 0
