@@ -243,17 +243,31 @@ def robot_to_dict(robot):
     return document
 
 
-def dump_robot_toml(robot):
-    """SPEC's TOML text of ``robot`` (chain as inline tables, one per line)."""
+def _inline_toml(value):
+    """One TOML value on one line: lists as arrays, mappings as inline tables."""
     import tomli_w
 
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_inline_toml(v)}" for k, v in value.items()) + " }"
+    if isinstance(value, list):
+        return "[" + ", ".join(_inline_toml(v) for v in value) + "]"
+    return tomli_w.dumps({"v": value}).split("=", 1)[1].strip()
+
+
+def dump_robot_toml(robot):
+    """SPEC's TOML text of ``robot``: the layout of the built-in files, chain last, one element a line.
+
+    Every value is inline (no ``[table]`` sections), so the text reads back
+    with :func:`load_robot` to the same robot.
+    """
     document = robot_to_dict(robot)
-    chain = document.pop("chain")
-    head = tomli_w.dumps(document)
-    lines = [head.rstrip("\n"), "", "chain = ["]
-    for item in chain:
-        # tomli_w formats each value; the inline table layout is ours.
-        parts = [f"{k} = {tomli_w.dumps({'v': v}).split('=', 1)[1].strip()}" for k, v in item.items()]
-        lines.append("  { " + ", ".join(parts) + " },")
-    lines.append("]")
+    lines = []
+    for key, value in document.items():
+        if key == "chain":
+            continue
+        if key == "tool_points":
+            lines += ["tool_points = ["] + [f"  {_inline_toml(p)}," for p in value] + ["]"]
+        else:
+            lines.append(f"{key} = {_inline_toml(value)}")
+    lines += ["", "chain = ["] + [f"  {_inline_toml(item)}," for item in document["chain"]] + ["]"]
     return "\n".join(lines) + "\n"
