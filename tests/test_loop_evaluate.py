@@ -1,0 +1,137 @@
+"""``doe evaluate``: the Monte-Carlo rho0 (simulate -> identify -> compensate -> true robot) agrees
+with the predicted one; the loop is exact without noise."""
+
+import io
+import json
+
+import numpy as np
+import pytest
+
+import identify
+import model
+from doe.__main__ import main as doe_main
+from doe.evaluate import ProgressBar, evaluate, rms_confidence_interval
+from doe.plan import Plan, plan_to_csv
+from doe.simulate import simulate
+from identify.compensate import CalibratedModel, compensate
+
+# A 6-pose KR-270 plan (random, within limits and work cell; rho0 = 0.042 mm), 3 repeats each.
+KR_PLAN = Plan(np.array([[38, -144, 110, 79, -35, -9], [-70, -3, 4, -160, 64, -69],
+                         [-36, -11, -95, -8, 95, 16], [-53, -57, 106, -93, 123, 110],
+                         [-167, -81, 19, -66, 122, 58], [137, -127, 33, -8, 57, -37]], float),
+               np.array([3, 3, 3, 3, 3, 3]))
+
+
+def eq40(q2_deg, q20_deg, sigma):
+    """Paper eq. 40 [mm]: rho0 of a planar2r plan with link-length deviations identified."""
+    c = np.cos(np.radians(q2_deg))
+    m, s = c.size, c.sum()
+    return np.sqrt(2 * sigma ** 2 * (m - np.cos(np.radians(q20_deg)) * s) / (m * m - s * s))
+
+
+def test_simulated_csv_reads_back_and_noise_free_loop_is_exact(tmp_path):
+    robot = model.load_robot("kr270")
+    measurements, truth = simulate(robot, KR_PLAN, rng=np.random.default_rng(11), sigma=0.0, stations=2,
+                                   missing=0.1)
+    path = tmp_path / "meas.csv"
+    path.write_text(identify.measurements_to_csv(measurements))
+    back = identify.read_measurements(path, robot)
+    assert back.station_ids == ("S1", "S2") and back.n_rows == measurements.n_rows
+    np.testing.assert_allclose(back.xyz, measurements.xyz, atol=1e-6)
+    # Noise-free: identification recovers the truth, compensation is then exact on the true robot.
+    result = identify.identify(robot, back)
+    est = CalibratedModel(robot, robot.deviation_vector(result.deviations), np.asarray(result.tool_points))
+    np.testing.assert_allclose(est.deviations, truth.deviations, atol=1e-5)
+    q0 = np.array([robot.test_pose, [10, -70, 80, 30, 50, -20]])
+    q = compensate(est, q0).q
+    true_robot = truth.true_robot()
+    tcp_true = true_robot.positions(q, points=true_robot.tcp[None])[:, 0]
+    tcp_target = robot.positions(q0, points=robot.tcp[None])[:, 0]
+    np.testing.assert_allclose(tcp_true, tcp_target, atol=1e-6)
+
+
+def test_monte_carlo_matches_eq40_on_planar2r():
+    robot = model.load_robot("planar2r")
+    plan = Plan(np.array([[0.0, -46.0], [0.0, 46.0]]), np.array([1, 1]))
+    res = evaluate(robot, plan, sigma=1.0, trials=1500, seed=3)
+    expected = eq40([-46.0, 46.0], 20.0, 1.0)
+    assert res.rho0 == pytest.approx(expected, rel=1e-9)
+    # Relative standard error of the RMS is at most sqrt(1/(2T)) = 1.8%: 3 sigma.
+    assert res.mc_rho0 == pytest.approx(expected, rel=0.055)
+    assert res.mc_ci95[0] < res.mc_rho0 < res.mc_ci95[1]
+    assert res.position_only and res.failures == 0
+    # Uncompensated: TCP error J dpi with dTCP/dpx1, dTCP/dpx2 unit vectors, std 0.5 mm -> 0.5*sqrt(2).
+    assert res.uncompensated_rms == pytest.approx(0.5 * np.sqrt(2), rel=0.06)
+
+
+def test_monte_carlo_matches_prediction_on_kr270():
+    robot = model.load_robot("kr270")
+    res = evaluate(robot, KR_PLAN, sigma=0.01, trials=150, seed=1)
+    # Relative standard error of the RMS <= sqrt(1/(2T)) = 5.8%; 15% tolerance.
+    assert res.mc_rho0 == pytest.approx(res.rho0, rel=0.15)
+    assert not res.position_only
+    assert res.uncompensated_rms > 5 * res.mc_rho0
+
+
+def test_rms_confidence_interval_covers_the_true_rms():
+    rng = np.random.default_rng(0)
+    scales = np.array([1.0, 0.5, 0.2])                # anisotropic 3-D errors, rho^2 = sum scales^2
+    rho = np.sqrt(np.sum(scales ** 2))
+    covered = 0
+    for _ in range(400):
+        e2 = np.sum((rng.normal(size=(200, 3)) * scales) ** 2, axis=1)
+        lo, hi = rms_confidence_interval(e2)
+        covered += lo <= rho <= hi
+    assert 0.92 <= covered / 400 <= 0.98
+
+
+def test_progress_bar_prints_tenths_off_terminal():
+    out = io.StringIO()
+    bar = ProgressBar(20, stream=out)
+    for k in range(20):
+        bar.update(k + 1)
+    bar.close()
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 10 and lines[-1].startswith("Monte Carlo [") and "20/20 trials" in lines[-1]
+
+
+def test_cli_report_prediction_only(tmp_path, capsys):
+    plan = tmp_path / "plan.csv"
+    plan.write_text("pose,q1,q2,repeats\n1,0,-90,1\n2,0,90,1\n")
+    report = tmp_path / "evaluate.json"
+    assert doe_main(["evaluate", str(plan), "--robot", "planar2r", "--sigma", "1",
+                     "--test-pose=-45,20", "--report", str(report)]) == 0
+    doc = json.loads(report.read_text())
+    assert doc["schema_version"] == 1 and doc["trials"] == 0
+    assert doc["rho0"] == pytest.approx(1.0, rel=1e-9)          # D-optimal plan: sqrt(2 sigma^2 / m)
+
+
+def test_cli_report_with_trials(tmp_path, capsys):
+    plan = tmp_path / "plan.csv"
+    plan.write_text("pose,q1,q2,repeats\n1,0,-10,1\n2,0,10,1\n")
+    report = tmp_path / "evaluate.json"
+    assert doe_main(["evaluate", str(plan), "--robot", "planar2r", "--sigma", "1", "--trials", "50",
+                     "--report", str(report)]) == 0
+    doc = json.loads(report.read_text())
+    assert doc["trials"] == 50 and doc["mc_ci95"][0] < doc["mc_rho0"] < doc["mc_ci95"][1]
+    assert doc["rho0"] == pytest.approx(eq40([-10.0, 10.0], 20.0, 1.0), rel=1e-9)
+    captured = capsys.readouterr()
+    assert "50/50 trials" in captured.err and "Monte Carlo" in captured.out
+
+
+@pytest.mark.parametrize("plan_text, flags, message", [
+    ("pose,q1,q2,q3,q4,q5,q6,repeats\n1,0,-90,90,0,45,0,3\n", [], "cannot identify"),
+    (plan_to_csv(KR_PLAN), ["--trials", "-1"], "--trials"),
+    (plan_to_csv(KR_PLAN), ["--test-pose=1,2,3"], "--test-pose"),
+    (plan_to_csv(KR_PLAN), ["--fix", "px9"], "px9"),
+    (plan_to_csv(KR_PLAN), ["--known", "robot"], "--known"),
+    ("pose,q1,q2,q3,q4,q5,q6,repeats\n1,0,10,90,0,45,0,3\n", [], "outside the joint limits"),
+])
+def test_cli_errors_exit_2_one_line_no_report(tmp_path, capsys, plan_text, flags, message):
+    plan = tmp_path / "plan.csv"
+    plan.write_text(plan_text)
+    report = tmp_path / "evaluate.json"
+    assert doe_main(["evaluate", str(plan), "--report", str(report)] + flags) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and message in err, err
+    assert not report.exists()
