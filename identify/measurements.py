@@ -1,13 +1,31 @@
-"""Measurement sets: SPEC's measurement CSV in memory.
+"""Measurement sets: SPEC's measurement CSV in memory, read and validated.
 
 ``config,q1..qN,point,x,y,z[,station]``: one row per measured reference point.
+A defect that makes the data unusable is a :class:`~model.errors.DataFileError`
+naming the file and line; a suspicious but usable value (joints outside their
+limits, joints that look like radians, coordinates that look like metres) is a
+:class:`MeasurementWarning`.
 """
 
+import csv
+import math
+import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Measurements", "measurements_to_csv"]
+from model.errors import DataFileError, UserError
+
+__all__ = ["Measurements", "MeasurementWarning", "measurements_to_csv", "read_measurements",
+           "parse_measurements", "check_measurements", "DEFAULT_STATION"]
+
+#: station id of a file without a ``station`` column.
+DEFAULT_STATION = "S1"
+
+
+class MeasurementWarning(UserWarning):
+    """Measurement data that can be used but look suspicious (units, limits)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,3 +93,233 @@ def measurements_to_csv(measurements, comment=None):
             cells.append(m.station_ids[m.station[r]])
         lines.append(",".join(cells))
     return "\n".join(lines) + "\n"
+
+
+def read_measurements(path, robot, *, joint_tolerance=1e-9):
+    """Read and validate SPEC's measurement CSV for ``robot``.
+
+    Parameters
+    ----------
+    path : str or Path
+    robot : Robot
+        Gives the joint columns ``q1..qN``, the number of tool points and the limits.
+    joint_tolerance : float, [deg or mm]
+        Largest difference between the joint values of two rows of one config.
+
+    Returns
+    -------
+    Measurements
+
+    Raises
+    ------
+    DataFileError
+        Missing file, bad header, NaN or non-numeric cell, unknown point index,
+        one config with differing joint values, a point measured twice in one
+        config from one station; the message names the file and line.
+
+    Warns
+    -----
+    MeasurementWarning
+        Joints outside their limits, joints that look like radians, coordinates
+        that look like metres.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataFileError(path, "no such measurement file")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise DataFileError(path, f"cannot be read ({e})") from e
+    return parse_measurements(text, robot, source=str(path), joint_tolerance=joint_tolerance)
+
+
+def _cells(line):
+    return [c.strip() for c in next(csv.reader([line]))]
+
+
+def _finite(source, line, column, cell, what):
+    try:
+        v = float(cell)
+    except ValueError:
+        raise DataFileError(source, f"{column} {cell!r} is not a number ({what})", line) from None
+    if not math.isfinite(v):
+        raise DataFileError(source, f"{column} is {cell!r}: every value must be a finite number ({what})",
+                            line)
+    return v
+
+
+def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9):
+    """Parse and validate measurement CSV ``text`` (see :func:`read_measurements`)."""
+    n_joints = robot.n_joints
+    joint_columns = [f"q{k}" for k in range(1, n_joints + 1)]
+    required = ["config"] + joint_columns + ["point", "x", "y", "z"]
+    expected_text = ",".join(required) + "[,station]"
+    lines = [(i, line) for i, line in enumerate(text.splitlines(), 1)
+             if line.strip() and not line.lstrip().startswith("#")]
+    if not lines:
+        raise DataFileError(source, f"no header and no data; expected header {expected_text}")
+    header_line, header_text = lines[0]
+    header = _cells(header_text)
+    seen = set()
+    for name in header:
+        if name in seen:
+            raise DataFileError(source, f"column {name!r} appears twice in the header", header_line)
+        seen.add(name)
+    missing = [c for c in required if c not in seen]
+    if missing:
+        raise DataFileError(source, f"missing column(s) {', '.join(missing)}; expected header "
+                                    f"{expected_text} for robot {robot.name} ({n_joints} joints)", header_line)
+    extra = [c for c in header if c not in required and c != "station"]
+    if extra:
+        raise DataFileError(source, f"unexpected column(s) {', '.join(extra)}; expected header "
+                                    f"{expected_text} for robot {robot.name} ({n_joints} joints)", header_line)
+    col = {name: k for k, name in enumerate(header)}
+    has_station = "station" in col
+    n_cells = len(header)
+    n_points = robot.n_points
+
+    config_ids, config_index, config_q, config_line = [], {}, [], []
+    station_ids, station_index = [], {}
+    rows_config, rows_point, rows_station, rows_xyz, rows_line = [], [], [], [], []
+    first_seen = {}
+    for line, raw in lines[1:]:
+        cells = _cells(raw)
+        if len(cells) != n_cells:
+            raise DataFileError(source, f"expected {n_cells} cells ({','.join(header)}), got {len(cells)}", line)
+        cid = cells[col["config"]]
+        if not cid:
+            raise DataFileError(source, "empty config id", line)
+        q = [_finite(source, line, c, cells[col[c]], "joint values in deg") for c in joint_columns]
+        point_cell = cells[col["point"]]
+        try:
+            point = int(point_cell)
+        except ValueError:
+            try:
+                value = float(point_cell)
+            except ValueError:
+                value = math.nan
+            if not (math.isfinite(value) and value == int(value)):
+                raise DataFileError(source, f"point {point_cell!r} is not a point index "
+                                            f"(1..{n_points})", line) from None
+            point = int(value)
+        if not 1 <= point <= n_points:
+            raise DataFileError(source, f"unknown point index {point}: robot {robot.name} has "
+                                        f"{n_points} tool point(s), indices 1..{n_points}", line)
+        xyz = [_finite(source, line, c, cells[col[c]], "coordinates in mm") for c in ("x", "y", "z")]
+        sid = cells[col["station"]] if has_station else DEFAULT_STATION
+        if not sid:
+            raise DataFileError(source, "empty station id", line)
+
+        if cid not in config_index:
+            config_index[cid] = len(config_ids)
+            config_ids.append(cid)
+            config_q.append(q)
+            config_line.append(line)
+        else:
+            c = config_index[cid]
+            q0 = config_q[c]
+            for name, a, b in zip(joint_columns, q0, q):
+                if abs(a - b) > joint_tolerance * max(1.0, abs(a)):
+                    raise DataFileError(
+                        source, f"config {cid!r} has {name} = {b!r} here but {a!r} on line "
+                                f"{config_line[c]}: all rows of one config carry the same joint values "
+                                "(a repeated measurement of a pose is a separate config)", line)
+        if sid not in station_index:
+            station_index[sid] = len(station_ids)
+            station_ids.append(sid)
+        key = (cid, sid, point)
+        if key in first_seen:
+            raise DataFileError(source, f"point {point} of config {cid!r} (station {sid}) is measured twice "
+                                        f"(also on line {first_seen[key]}); a repeated measurement is "
+                                        "a separate config", line)
+        first_seen[key] = line
+        rows_config.append(config_index[cid])
+        rows_point.append(point)
+        rows_station.append(station_index[sid])
+        rows_xyz.append(xyz)
+        rows_line.append(line)
+    if not rows_xyz:
+        raise DataFileError(source, "the file has a header but no measurement rows")
+    measurements = Measurements(
+        config_ids=tuple(config_ids),
+        q=np.array(config_q, dtype=float).reshape(-1, n_joints),
+        station_ids=tuple(station_ids),
+        config=np.array(rows_config, dtype=int),
+        point=np.array(rows_point, dtype=int),
+        station=np.array(rows_station, dtype=int),
+        xyz=np.array(rows_xyz, dtype=float).reshape(-1, 3),
+        source=source,
+        has_station_column=has_station,
+    )
+    _warn_suspicious(measurements, robot, config_line)
+    return measurements
+
+
+def check_measurements(measurements, robot):
+    """Check that in-memory ``measurements`` fit ``robot`` (shapes, indices, finite values).
+
+    Raises
+    ------
+    UserError
+        Naming ``measurements.source`` and what is wrong.
+    """
+    m = measurements
+    src = m.source
+    if m.q.ndim != 2 or m.q.shape[1] != robot.n_joints:
+        raise UserError(f"{src}: joint values have shape {m.q.shape}, robot {robot.name} has "
+                        f"{robot.n_joints} joints")
+    if len(m.config_ids) != m.q.shape[0]:
+        raise UserError(f"{src}: {len(m.config_ids)} config ids for {m.q.shape[0]} joint rows")
+    n = m.xyz.shape[0]
+    if m.xyz.shape != (n, 3) or m.config.shape != (n,) or m.point.shape != (n,) or m.station.shape != (n,):
+        raise UserError(f"{src}: rows of inconsistent shapes (xyz {m.xyz.shape}, config {m.config.shape}, "
+                        f"point {m.point.shape}, station {m.station.shape})")
+    if n == 0:
+        raise UserError(f"{src}: no measurement rows")
+    if not (np.all(np.isfinite(m.xyz)) and np.all(np.isfinite(m.q))):
+        raise UserError(f"{src}: measurements contain NaN or infinite values")
+    if m.point.min() < 1 or m.point.max() > robot.n_points:
+        raise UserError(f"{src}: point indices must lie in 1..{robot.n_points} for robot {robot.name}")
+    if m.config.min() < 0 or m.config.max() >= m.n_configs:
+        raise UserError(f"{src}: config index out of range")
+    if m.station.min() < 0 or m.station.max() >= len(m.station_ids):
+        raise UserError(f"{src}: station index out of range")
+
+
+def _warn_suspicious(m, robot, config_line, metre_ratio=0.02):
+    """Warnings for joints outside limits, radian-looking joints, metre-looking coordinates."""
+    src = m.source
+    lim = robot.joint_limits
+    outside = (m.q < lim[:, 0] - 1e-9) | (m.q > lim[:, 1] + 1e-9)
+    if np.any(outside):
+        bad = np.flatnonzero(outside.any(axis=1))
+        c = int(bad[0])
+        k = int(np.flatnonzero(outside[c])[0])
+        more = f" ({bad.size} configs in all)" if bad.size > 1 else ""
+        warnings.warn(f"{src}:{config_line[c]}: config {m.config_ids[c]!r} has q{k + 1} = {m.q[c, k]:g} "
+                      f"outside its limits [{lim[k, 0]:g}, {lim[k, 1]:g}]{more}", MeasurementWarning,
+                      stacklevel=3)
+    revolute = [k for k, t in enumerate(robot.joint_types) if t == "revolute"]
+    if revolute and m.n_configs >= 2:
+        qr = np.abs(m.q[:, revolute])
+        if 0.0 < qr.max() <= 2.0 * np.pi + 1e-9:
+            warnings.warn(f"{src}: every revolute joint value lies within +-2 pi ({qr.max():.3g}): they look "
+                          "like radians, but joint values must be in degrees", MeasurementWarning, stacklevel=3)
+    # Spread of the measured points (per station, about its centroid) against the nominal model's.
+    nominal = robot.positions(m.q)[m.config, m.point - 1]
+    spread_measured, spread_nominal = [], []
+    for s in range(len(m.station_ids)):
+        rows = m.station == s
+        if rows.sum() < 2:
+            continue
+        spread_measured.append(np.sum((m.xyz[rows] - m.xyz[rows].mean(axis=0)) ** 2))
+        spread_nominal.append(np.sum((nominal[rows] - nominal[rows].mean(axis=0)) ** 2))
+    if spread_nominal and sum(spread_nominal) > 0:
+        ratio = math.sqrt(sum(spread_measured) / sum(spread_nominal))
+        if ratio < metre_ratio:
+            warnings.warn(f"{src}: the measured points spread {ratio:.2g} times as far as the robot model "
+                          "predicts: the coordinates look like metres, but they must be in mm",
+                          MeasurementWarning, stacklevel=3)
+        elif ratio > 1.0 / metre_ratio:
+            warnings.warn(f"{src}: the measured points spread {ratio:.3g} times as far as the robot model "
+                          "predicts: the coordinates must be in mm", MeasurementWarning, stacklevel=3)

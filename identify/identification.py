@@ -1,0 +1,195 @@
+r"""``identify()``: robot parameters, tracker stations and tool points from measurements.
+
+.. math::
+    \min_{\pi, \{R_s, t_s\}, \{u_j\}} \sum_r \big\| L_r \big(y_r - t_s - R_s\, p_F(q_c, \pi)
+    - R_s R_F(q_c, \pi)\, u_j\big)\big\|^2 \quad \text{s.t.}\quad lb \le \Delta\pi \le ub
+
+(eq. 13 with a pose per station and per-point weights). Steps:
+
+1. initial guess from the data alone (:mod:`identify.initial_guess`);
+2. identifiability: full column rank of the column-scaled Jacobian, else an
+   :class:`~model.errors.IdentifiabilityError` naming the combination;
+3. "before": the nominal robot with best-fit stations and tool points;
+4. the full fit, joint Gauss-Newton/Levenberg-Marquardt or the paper's
+   two-step alternation (:mod:`identify.least_squares`);
+5. uncertainty (:mod:`identify.uncertainty`) and residuals
+   (:mod:`identify.residuals`), optionally a parametric bootstrap
+   (:mod:`identify.sampling`).
+"""
+
+import numpy as np
+
+from model.errors import IdentifiabilityError, UserError
+from model.tool import moved_tcp
+from model.unknowns import Unknowns
+
+from .bounds import bound_vectors, parameter_bounds
+from .identifiability import require_identifiable
+from .initial_guess import initial_estimate
+from .least_squares import NormalEquations, build_step, solve_joint, solve_step, solve_two_step
+from .measurements import check_measurements
+from .noise import check_tracker_noise, isotropic_equivalent_variance, whitening
+from .problem import IdentificationProblem
+from .residuals import analyse_residuals
+from .result import IdentificationResult
+from .uncertainty import posterior
+
+__all__ = ["identify", "METHODS"]
+
+METHODS = ("joint", "two-step")
+
+
+def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="joint",
+             qp_solver="clarabel", tracker_noise=None, max_iterations=None, tolerance=1e-10,
+             sampling=0, rng=None, rank_rtol=1e-9, condition_warning=1e6, correlation_threshold=0.95):
+    r"""Identify the robot's geometry, the tracker stations and the tool points.
+
+    .. math:: \hat x = \arg\min_x \sum_r \|L_r (y_r - f_r(x))\|^2,\ lb \le \Delta\pi \le ub,
+              \qquad \mathrm{cov}(\hat x) = s^2 (H^T W H)^{-1}
+
+    Parameters
+    ----------
+    robot : Robot
+        The nominal robot.
+    measurements : Measurements
+        Rows in the tracker frame of their station, [mm]; joints [deg or mm].
+    known : tuple of str, optional
+        Groups treated as known (``"base"``: the stations are the robot base
+        frame; ``"tool"``: nominal tool points); default the robot file's.
+    fix : sequence of str
+        Parameters held at nominal.
+    bounds : mapping name -> (lo, hi), optional
+        Bounds on deviations [mm or deg], overriding the robot file's.
+    method : ``"joint"`` or ``"two-step"``
+    qp_solver : str
+        qpsolvers backend for bounded steps (used only when a bound is active).
+    tracker_noise : (A [mm], B [mm], C [µm per m]), optional
+        Per-point covariance (radial / transverse); default isotropic.
+    max_iterations : int, optional
+        Default 100 (joint) or 5000 (two-step alternations).
+    tolerance : float
+        Converged when the Gauss-Newton step predicts a relative cost reduction below it.
+    sampling : int
+        Parametric bootstrap with this many samples (0: none).
+    rng : numpy.random.Generator, optional
+        For ``sampling`` (default ``default_rng(0)``).
+    rank_rtol : float
+        Singular values of the column-scaled Jacobian below ``rank_rtol`` times
+        the largest count as zero (unidentifiable).
+    condition_warning : float
+        Warn when that Jacobian's condition number exceeds this.
+    correlation_threshold : float
+        Warn about pairs of robot parameters correlated beyond this.
+
+    Returns
+    -------
+    IdentificationResult
+
+    Raises
+    ------
+    IdentifiabilityError
+        The data cannot identify some unknowns (named in the message).
+    UserError
+        Inconsistent input (unknown parameter, bad bounds, missing QP backend).
+    """
+    check_measurements(measurements, robot)
+    if method not in METHODS:
+        raise UserError(f"--method {method!r}: expected one of {', '.join(METHODS)}")
+    if tracker_noise is not None:
+        tracker_noise = check_tracker_noise(tracker_noise)
+    fix = tuple(fix)
+    known = robot.known if known is None else tuple(known)
+    unknowns = Unknowns.build(robot, known=known, fix=fix, station_ids=measurements.station_ids)
+    all_bounds = parameter_bounds(robot, bounds)
+    lower, upper = bound_vectors(unknowns, all_bounds)
+    L = whitening(measurements.xyz, tracker_noise)
+    problem = IdentificationProblem(robot, measurements, unknowns, L, lower, upper)
+    n_par, n_x = unknowns.n_parameters, unknowns.size
+    names = unknowns.names
+    if max_iterations is None:
+        max_iterations = 100 if method == "joint" else 5000
+
+    # 1-2. Initial guess, identifiability at it.
+    start = initial_estimate(robot, measurements, unknowns, whitening=L)
+    _, H0 = problem.linearize(start)
+    require_identifiable(H0, names, problem.n_obs, source=measurements.source, rtol=rank_rtol)
+
+    # 3. Before: nominal robot, best-fit stations and tool points.
+    before, before_report, _, _ = solve_joint(problem, start, columns=np.arange(n_par, n_x),
+                                              max_iterations=max_iterations, tolerance=tolerance,
+                                              qp_solver=qp_solver)
+    before_residuals = analyse_residuals(problem.residuals(before), measurements)
+
+    # 4. The full fit from there.
+    begin = problem.project(before)
+    if method == "joint":
+        final, report, r, H = solve_joint(problem, begin, max_iterations=max_iterations,
+                                          tolerance=tolerance, qp_solver=qp_solver)
+    else:
+        final, report, r, H = solve_two_step(problem, begin, max_iterations=max_iterations,
+                                             tolerance=tolerance, qp_solver=qp_solver)
+    x = problem.x_vector(final)
+    cost = float(r @ r)
+
+    # Bounds held at the optimum: the active set of the undamped step there.
+    active = np.zeros(n_x, dtype=bool)
+    if np.any(np.isfinite(lower)) or np.any(np.isfinite(upper)):
+        step = build_step(NormalEquations.from_linearization(r, H), np.arange(n_x), x, lower, upper)
+        _, active = solve_step(step, qp_solver)
+    free = ~active
+
+    # 5. Uncertainty and residuals.
+    variance_scale = isotropic_equivalent_variance(measurements.xyz, tracker_noise)
+    unc = posterior(H, cost, free, names, variance_scale=variance_scale)
+    if not np.isfinite(unc.condition):
+        raise IdentifiabilityError(f"{measurements.source}: the Jacobian at the estimate is singular; "
+                                   "the data cannot identify all unknowns", names)
+    after_residuals = analyse_residuals(problem.residuals(final), measurements)
+
+    deviations = {name: float(v) for name, v in zip(robot.parameter_names, final.deviations)}
+    station_poses = {sid: (final.station_rotations[s].copy(), final.station_translations[s].copy())
+                     for s, sid in enumerate(measurements.station_ids)}
+    ci95 = np.stack([x - unc.half_width, x + unc.half_width], axis=1)
+    at_bound = {names[k] for k in np.flatnonzero(active)}
+
+    messages = []
+    if not report.converged:
+        messages.append(f"the {method} iteration did not converge in {report.iterations} iterations "
+                        f"(weighted sum of squares {cost:.6g}); the estimates may be inaccurate")
+    for name in unknowns.parameter_names:
+        if name in at_bound:
+            lo, hi = all_bounds[name]
+            k = unknowns.index(name)
+            side = f"lower bound {lo:g}" if abs(x[k] - lo) <= abs(x[k] - hi) else f"upper bound {hi:g}"
+            messages.append(f"{name} ends on its {side}; it is held there in the covariance")
+    if unc.condition > condition_warning:
+        messages.append(f"poorly conditioned: the column-scaled Jacobian has condition number "
+                        f"{unc.condition:.3g}; some parameters are barely separable by these data")
+    parameter_set = set(unknowns.parameter_names)
+    correlated = [(a, b, c) for a, b, c in unc.correlated
+                  if a in parameter_set and b in parameter_set and abs(c) > correlation_threshold]
+    for a, b, c in correlated:
+        messages.append(f"{a} and {b} are strongly correlated ({c:+.3f})")
+
+    result = IdentificationResult(
+        robot=robot, unknowns=unknowns, estimate=x, deviations=deviations,
+        tool_points=final.tool_points.copy(),
+        tcp=moved_tcp(robot.tool_points, robot.tcp, final.tool_points),
+        station_poses=station_poses, covariance=unc.covariance, std=unc.std, ci95=ci95,
+        sigma=unc.sigma, chi2_dof=unc.chi2_dof, dof=unc.dof, at_bound=at_bound, cost=cost,
+        iterations=report.iterations, converged=report.converged, method=method,
+        residuals={"before": before_residuals, "after": after_residuals},
+        before_iterations=before_report.iterations,
+        step_iterations=(report.step1_iterations, report.step2_iterations),
+        condition=unc.condition, correlated=correlated, warnings=messages, t95=unc.t95,
+        known=tuple(known), fix=fix, bounds=all_bounds, tracker_noise=tracker_noise,
+        state=final, problem=problem,
+    )
+    if sampling:
+        from .sampling import parametric_bootstrap
+
+        rng = np.random.default_rng(0) if rng is None else rng
+        result.sampling = parametric_bootstrap(result, int(sampling), rng, qp_solver=qp_solver,
+                                               tolerance=tolerance)
+    return result
+

@@ -1,0 +1,334 @@
+r"""Gauss-Newton / Levenberg-Marquardt steps for eq. (13), each a weighted least-squares problem.
+
+One step, on the column-scaled Jacobian :math:`\tilde H = H D^{-1}` (D the column norms):
+
+.. math::
+    \min_{z}\; \| r - \tilde H z \|^2 + \lambda \|z\|^2
+    \quad\text{s.t.}\quad D\,(lb - x) \le z \le D\,(ub - x), \qquad \delta x = D^{-1} z
+
+i.e. the QP :math:`\min \tfrac12 z^T P z + c^T z` with :math:`P = \tilde H^T \tilde H + \lambda I`,
+:math:`c = -\tilde H^T r`. Without finite bounds it is a linear solve; with bounds
+it goes to qpsolvers (Clarabel by default) and the active set it finds is then
+polished by an exact equality-constrained solve, so that an inactive bound
+changes nothing and an active one holds exactly.
+
+:func:`build_step` returns the :class:`LeastSquaresStep` (inspectable),
+:func:`solve_step` solves it; :func:`solve_joint` iterates all unknowns
+together, :func:`solve_two_step` alternates the paper's step 1 (stations and
+tool, eq. 19) and step 2 (robot parameters, eq. 22), both linearised exactly.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from model.errors import SolverError, UserError
+
+__all__ = ["LeastSquaresStep", "SolveReport", "NormalEquations", "build_step", "solve_step", "solve_joint", "solve_two_step",
+           "check_qp_solver"]
+
+
+@dataclass(eq=False)
+class LeastSquaresStep:
+    r"""One damped, bounded linear least-squares step (column-scaled).
+
+    Attributes
+    ----------
+    P : array, shape (n_c, n_c)
+        :math:`\tilde H^T \tilde H + \lambda I`.
+    c : array, shape (n_c,)
+        :math:`-\tilde H^T r`.
+    lb, ub : array, shape (n_c,)
+        Bounds on the scaled step z (``-inf``/``inf`` when unbounded).
+    scale : array, shape (n_c,)
+        Column norms D; the step in x units is ``z / scale``.
+    columns : array of int, shape (n_c,)
+        Which entries of x the step moves.
+    damping : float
+        :math:`\lambda`.
+    """
+
+    P: np.ndarray
+    c: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    scale: np.ndarray
+    columns: np.ndarray
+    damping: float = 0.0
+
+    @property
+    def bounded(self):
+        return bool(np.any(np.isfinite(self.lb)) or np.any(np.isfinite(self.ub)))
+
+
+@dataclass
+class SolveReport:
+    """What an iteration did: cost [whitened sum of squares], iterations, convergence."""
+
+    cost: float
+    iterations: int
+    converged: bool
+    step1_iterations: int = 0
+    step2_iterations: int = 0
+    history: list = field(default_factory=list)
+
+
+def check_qp_solver(name):
+    """Raise :class:`UserError` unless ``name`` is an installed qpsolvers backend."""
+    try:
+        import qpsolvers
+    except ImportError as e:  # pragma: no cover - qpsolvers is a dependency
+        raise UserError("qpsolvers is not installed: pip install qpsolvers[clarabel]") from e
+    if name not in qpsolvers.available_solvers:
+        raise UserError(f"--qp-solver {name!r} is not available; installed qpsolvers backends: "
+                        f"{', '.join(qpsolvers.available_solvers) or 'none'}; to get it: "
+                        f"pip install qpsolvers[{name}]")
+
+
+@dataclass(eq=False)
+class NormalEquations:
+    r"""Normal equations of the whitened linearisation: :math:`N = H^T H`, :math:`g = H^T r`, cost :math:`|r|^2`."""
+
+    N: np.ndarray
+    g: np.ndarray
+    cost: float
+
+    @classmethod
+    def from_linearization(cls, r, H):
+        return cls(H.T @ H, H.T @ r, float(r @ r))
+
+
+def build_step(normal, columns, x, lower, upper, damping=0.0, scale=None):
+    r"""Assemble the step QP at the current point.
+
+    Parameters
+    ----------
+    normal : NormalEquations
+        Of the whitened residual r and Jacobian H at the current point.
+    columns : array of int
+        Unknowns moved by this step (the others held).
+    x : array, shape (n_x,)
+        Current point, for the bounds (only robot deviations are bounded).
+    lower, upper : array, shape (n_x,)
+    damping : float
+        Levenberg-Marquardt :math:`\lambda` (relative to the unit scaled diagonal).
+    scale : array, optional
+        Column norms; from ``normal`` when not given.
+    """
+    columns = np.asarray(columns, dtype=int)
+    Nc = normal.N[np.ix_(columns, columns)]
+    if scale is None:
+        scale = np.sqrt(np.clip(np.diag(Nc), 0.0, None))
+        scale[scale == 0] = 1.0
+    P = Nc / np.outer(scale, scale)
+    if damping:
+        P[np.diag_indices_from(P)] += damping
+    c = -normal.g[columns] / scale
+    lb = (lower[columns] - x[columns]) * scale
+    ub = (upper[columns] - x[columns]) * scale
+    return LeastSquaresStep(P, c, lb, ub, scale, columns, damping)
+
+
+def _solve_linear(P, b):
+    try:
+        L = np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(P, b, rcond=None)[0]
+    return np.linalg.solve(L.T, np.linalg.solve(L, b))
+
+
+def _polish(step, z0, max_rounds=20, tol=1e-9):
+    """Exact solution of the box QP from the active set suggested by ``z0`` (primal-dual active set)."""
+    P, c, lb, ub = step.P, step.c, step.lb, step.ub
+    n = c.size
+    span = np.maximum(1.0, np.abs(z0))
+    at_lo = np.isfinite(lb) & (z0 <= lb + tol * span)
+    at_hi = np.isfinite(ub) & (z0 >= ub - tol * span) & ~at_lo
+    for _ in range(max_rounds):
+        z = np.zeros(n)
+        z[at_lo] = lb[at_lo]
+        z[at_hi] = ub[at_hi]
+        free = ~(at_lo | at_hi)
+        if free.any():
+            rhs = -c[free] - P[np.ix_(free, ~free)] @ z[~free]
+            z[free] = _solve_linear(P[np.ix_(free, free)], rhs)
+        grad = P @ z + c
+        gscale = tol * (1.0 + np.abs(c))
+        wrong_lo = at_lo & (grad < -gscale)    # wants to move up, away from the lower bound
+        wrong_hi = at_hi & (grad > gscale)     # wants to move down, away from the upper bound
+        viol_lo = free & (z < lb - tol * np.maximum(1.0, np.abs(lb)))
+        viol_hi = free & (z > ub + tol * np.maximum(1.0, np.abs(ub)))
+        if not (wrong_lo.any() or wrong_hi.any() or viol_lo.any() or viol_hi.any()):
+            return np.clip(z, lb, ub), at_lo | at_hi
+        at_lo = (at_lo & ~wrong_lo) | viol_lo
+        at_hi = (at_hi & ~wrong_hi) | viol_hi
+    return None, None
+
+
+def solve_step(step, qp_solver="clarabel"):
+    """Solve a :class:`LeastSquaresStep`.
+
+    Returns
+    -------
+    dx : array, shape (n_c,)
+        The step in x units (for ``step.columns``).
+    active : array of bool, shape (n_c,)
+        Entries held on a bound by this step.
+    """
+    if not step.bounded:
+        z = _solve_linear(step.P, -step.c)
+        return z / step.scale, np.zeros(z.size, dtype=bool)
+    # Cheap exact answer first: the unbounded step, when it is feasible.
+    z = _solve_linear(step.P, -step.c)
+    if np.all(z >= step.lb) and np.all(z <= step.ub):
+        return z / step.scale, np.zeros(z.size, dtype=bool)
+    check_qp_solver(qp_solver)
+    import qpsolvers
+    from scipy import sparse
+
+    lb = np.where(np.isfinite(step.lb), step.lb, -np.inf)
+    ub = np.where(np.isfinite(step.ub), step.ub, np.inf)
+    try:
+        z0 = qpsolvers.solve_qp(sparse.csc_matrix(step.P), step.c, lb=lb, ub=ub, solver=qp_solver,
+                                verbose=False)
+    except Exception as e:  # backend failures, in our words
+        raise SolverError(f"QP solver {qp_solver!r} failed on a bounded least-squares step: {e}") from e
+    if z0 is None:
+        raise SolverError(f"QP solver {qp_solver!r} found no solution of a bounded least-squares step")
+    z, active = _polish(step, np.asarray(z0, dtype=float))
+    if z is None:  # active-set polish did not settle: keep the backend's answer
+        z = np.clip(np.asarray(z0, dtype=float), step.lb, step.ub)
+        active = (z <= step.lb) | (z >= step.ub)
+    return z / step.scale, active
+
+
+def _predicted_reduction(normal, columns, dx):
+    """:math:`|r|^2 - |r - H\\,dx|^2 = 2 g^T dx - dx^T N dx` of the linear model."""
+    return float(2.0 * (normal.g[columns] @ dx) - dx @ normal.N[np.ix_(columns, columns)] @ dx)
+
+
+def _converged(pred, cost, n_obs, tolerance):
+    floor = n_obs * 1e-10   # whitened residuals of 1e-5 (1e-5 mm with unit weights): numerically zero
+    return pred <= tolerance * max(cost, floor)
+
+
+def _lm_step(problem, estimate, normal, columns, x, qp_solver, damping, max_damping=1e12):
+    """One accepted Levenberg-Marquardt step on ``columns``; returns (estimate, cost, damping, moved)."""
+    cost = normal.cost
+    scale = np.sqrt(np.clip(np.diag(normal.N)[columns], 0.0, None))
+    scale[scale == 0] = 1.0
+    while True:
+        step = build_step(normal, columns, x, problem.lower, problem.upper, damping, scale)
+        dx, _ = solve_step(step, qp_solver)
+        full = np.zeros(problem.unknowns.size)
+        full[columns] = dx
+        trial = problem.retract(estimate, full)
+        trial_cost = problem.cost(trial)
+        pred = _predicted_reduction(normal, columns, dx)
+        if trial_cost < cost or (pred <= 0.0 and trial_cost <= cost):
+            rho = (cost - trial_cost) / pred if pred > 0 else 1.0
+            if damping and rho > 0.75:
+                damping = damping / 10.0 if damping > 1e-9 else 0.0
+            return trial, trial_cost, damping, True
+        if damping >= max_damping:
+            return estimate, cost, damping, False
+        damping = max(1e-6, damping * 10.0)
+
+
+def solve_joint(problem, estimate, *, columns=None, max_iterations=100, tolerance=1e-10,
+                qp_solver="clarabel", roundoff=1e-6):
+    """Gauss-Newton / Levenberg-Marquardt on all ``columns`` of x together (default all).
+
+    Converged when the undamped (bounded) Gauss-Newton step predicts a relative
+    cost reduction below ``tolerance``.
+
+    Returns
+    -------
+    estimate : Estimate
+    report : SolveReport
+    r, H : whitened residual and Jacobian at the returned estimate
+    """
+    n_x = problem.unknowns.size
+    columns = np.arange(n_x) if columns is None else np.asarray(columns, dtype=int)
+    with_parameters = bool(np.any(columns < problem.unknowns.n_parameters))
+    r, H = problem.linearize(estimate, parameters=with_parameters)
+    normal = NormalEquations.from_linearization(r, H)
+    report = SolveReport(normal.cost, 0, False)
+    if columns.size == 0:
+        report.converged = True
+        return estimate, report, r, H
+    damping = 0.0
+    for _ in range(max_iterations + 1):
+        x = problem.x_vector(estimate)
+        step = build_step(normal, columns, x, problem.lower, problem.upper, 0.0)
+        dx0, _ = solve_step(step, qp_solver)
+        pred0 = _predicted_reduction(normal, columns, dx0)
+        if _converged(pred0, normal.cost, problem.n_obs, tolerance):
+            report.converged = True
+            break
+        if report.iterations == max_iterations:
+            break
+        estimate, _, damping, moved = _lm_step(problem, estimate, normal, columns, x, qp_solver, damping)
+        if not moved:  # no step lowers the cost: converged to rounding if the model says so
+            report.converged = pred0 <= roundoff * normal.cost
+            break
+        report.iterations += 1
+        r, H = problem.linearize(estimate, parameters=with_parameters)
+        normal = NormalEquations.from_linearization(r, H)
+        report.history.append(normal.cost)
+    report.cost = normal.cost
+    return estimate, report, r, H
+
+
+def solve_two_step(problem, estimate, *, max_iterations=5000, tolerance=1e-10, qp_solver="clarabel",
+                   roundoff=1e-6):
+    r"""The paper's alternation, iterated: step 1 (stations, tool; eq. 19) then step 2 (robot; eq. 22).
+
+    Each step is one exact Gauss-Newton step on its block (damped only if it
+    would not decrease the cost). Converged with the same test as
+    :func:`solve_joint`, on the joint step, so both stop at the same optimum.
+
+    Returns
+    -------
+    estimate, report, r, H : as :func:`solve_joint`; ``report.iterations`` counts alternations,
+    ``step1_iterations`` and ``step2_iterations`` the block steps taken.
+    """
+    n_x = problem.unknowns.size
+    all_columns = np.arange(n_x)
+    params = np.arange(problem.unknowns.n_parameters)
+    nuisance = np.arange(problem.unknowns.n_parameters, n_x)
+    r, H = problem.linearize(estimate)
+    normal = NormalEquations.from_linearization(r, H)
+    report = SolveReport(normal.cost, 0, False)
+    for _ in range(max_iterations + 1):
+        x = problem.x_vector(estimate)
+        step = build_step(normal, all_columns, x, problem.lower, problem.upper, 0.0)
+        dx0, _ = solve_step(step, qp_solver)
+        pred0 = _predicted_reduction(normal, all_columns, dx0)
+        if _converged(pred0, normal.cost, problem.n_obs, tolerance):
+            report.converged = True
+            break
+        if report.iterations == max_iterations:
+            break
+        moved_any = False
+        if nuisance.size:
+            estimate, _, _, moved = _lm_step(problem, estimate, normal, nuisance, x, qp_solver, 0.0)
+            report.step1_iterations += int(moved)
+            moved_any |= moved
+        if params.size:
+            if moved_any:
+                r, H = problem.linearize(estimate)
+                normal = NormalEquations.from_linearization(r, H)
+                x = problem.x_vector(estimate)
+            estimate, _, _, moved = _lm_step(problem, estimate, normal, params, x, qp_solver, 0.0)
+            report.step2_iterations += int(moved)
+            moved_any |= moved
+        report.iterations += 1
+        r, H = problem.linearize(estimate)
+        normal = NormalEquations.from_linearization(r, H)
+        report.history.append(normal.cost)
+        if not moved_any:
+            report.converged = pred0 <= roundoff * normal.cost
+            break
+    report.cost = normal.cost
+    return estimate, report, r, H

@@ -1,0 +1,112 @@
+r"""How well the unknowns are known: a-posteriori covariance, std and Student-t intervals.
+
+.. math::
+    s^2 = \frac{\sum_r |L_r e_r|^2}{\nu}, \quad \nu = 3 n_{rows} - n_{free}, \qquad
+    \mathrm{cov}(\hat x) = s^2\, (H^T W H)^{-1} = s^2\, D^{-1} (\tilde R^T \tilde R)^{-1} D^{-1}
+
+(eqs. 27 and 29 with the noise scale estimated from the residuals); ``R~`` from
+the QR factorisation of the column-scaled whitened Jacobian. Unknowns held on a
+bound are treated as fixed: zero rows and columns, not counted in
+:math:`n_{free}`. The 95 % interval is :math:`\hat x \pm t_{0.975,\nu}\,\sigma_x`.
+
+``sigma`` is the isotropic-equivalent noise [mm]: :math:`s` times the RMS
+per-coordinate std of the weight model (1 mm for the isotropic default, so
+there :math:`\sigma = s`); ``chi2_dof`` is :math:`s^2` (mm² with the isotropic
+default's unit weights, dimensionless with ``--tracker-noise``).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Uncertainty", "posterior", "student_t_quantile"]
+
+
+@dataclass
+class Uncertainty:
+    """A-posteriori uncertainty of x.
+
+    Attributes
+    ----------
+    covariance : array, shape (n_x, n_x), [mm², mm·deg, deg²]
+    std : array, shape (n_x,)
+    half_width : array, shape (n_x,)
+        Half width of the 95 % Student-t interval.
+    dof : int
+    chi2_dof : float
+    sigma : float, [mm]
+    t95 : float
+    condition : float
+        Condition number of the column-scaled Jacobian over the free unknowns.
+    correlated : list of (str, str, float)
+        Pairs of free unknowns with |correlation| above the threshold.
+    """
+
+    covariance: np.ndarray
+    std: np.ndarray
+    half_width: np.ndarray
+    dof: int
+    chi2_dof: float
+    sigma: float
+    t95: float
+    condition: float
+    correlated: list = field(default_factory=list)
+
+    def correlation(self):
+        """Correlation matrix (zero rows/columns for fixed unknowns)."""
+        s = np.where(self.std > 0, self.std, 1.0)
+        C = self.covariance / np.outer(s, s)
+        C[self.std == 0, :] = 0.0
+        C[:, self.std == 0] = 0.0
+        return C
+
+
+def student_t_quantile(dof, p=0.975):
+    """Quantile of Student's t with ``dof`` degrees of freedom."""
+    from scipy.special import stdtrit
+
+    return float(stdtrit(dof, p))
+
+
+def posterior(H, cost, free, names, *, variance_scale=1.0, correlation_threshold=0.95):
+    """Uncertainty of x from the whitened Jacobian at the optimum.
+
+    Parameters
+    ----------
+    H : array, shape (n_obs, n_x)
+        Whitened Jacobian at the estimate.
+    cost : float
+        Whitened sum of squares at the estimate.
+    free : array of bool, shape (n_x,)
+        Unknowns not held on a bound.
+    names : sequence of str, length n_x
+    variance_scale : float, [mm²]
+        Mean per-coordinate variance of the weight model (1 for unit weights).
+    correlation_threshold : float
+    """
+    n_obs, n_x = H.shape
+    free = np.asarray(free, dtype=bool)
+    n_free = int(free.sum())
+    dof = n_obs - n_free
+    chi2_dof = cost / dof if dof > 0 else np.nan
+    cov = np.zeros((n_x, n_x))
+    condition = 1.0
+    if n_free:
+        Hf = H[:, free]
+        scale = np.sqrt(np.einsum("ij,ij->j", Hf, Hf))
+        scale = np.where(scale > 0, scale, 1.0)
+        Rm = np.linalg.qr(Hf / scale, mode="r")
+        s = np.linalg.svd(Rm, compute_uv=False)
+        condition = float(s[0] / s[-1]) if s[-1] > 0 else np.inf
+        Rinv = np.linalg.solve(Rm, np.eye(n_free))
+        cov_s = Rinv @ Rinv.T
+        cov[np.ix_(free, free)] = chi2_dof * cov_s / np.outer(scale, scale)
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    t95 = student_t_quantile(dof) if dof > 0 else np.inf
+    unc = Uncertainty(cov, std, t95 * std, dof, float(chi2_dof), float(np.sqrt(chi2_dof * variance_scale)),
+                      t95, condition)
+    C = unc.correlation()
+    iu = np.triu_indices(n_x, 1)
+    big = np.abs(C[iu]) > correlation_threshold
+    unc.correlated = [(names[i], names[j], float(C[i, j])) for i, j in zip(iu[0][big], iu[1][big])]
+    return unc
