@@ -6,12 +6,13 @@ K configurations. Units at this boundary: mm and deg.
 """
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
 from .chain import ChainElement
 from .errors import UnknownParameterError, UserError
-from .kinematics import DEG, evaluate_chain
+from .kinematics import DEG, chain_frames
 
 __all__ = ["Robot"]
 
@@ -47,6 +48,10 @@ class Robot:
     source: str = "<robot>"
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
+    #: Configurations evaluated together: enough to amortise Python's overhead,
+    #: few enough for the working arrays to stay in cache.
+    chunk_size: ClassVar[int] = 4096
+
     def __post_init__(self):
         set_ = object.__setattr__
         set_(self, "chain", tuple(self.chain))
@@ -66,15 +71,6 @@ class Robot:
         c["axes"] = [e.axis for e in self.chain]
         c["base_values"] = np.array([e.value for e in self.chain])
         c["index"] = {self.chain[i].param: k for k, i in enumerate(param_elements)}
-        # Each element's value: base_values + q @ joint_map + deviations @ param_map.
-        joint_map = np.zeros((len(joint_elements), len(self.chain)))
-        for k, i in enumerate(c["joint_elements"]):
-            joint_map[k, i] = self.chain[i].direction
-        param_map = np.zeros((len(param_elements), len(self.chain)))
-        for k, i in enumerate(param_elements):
-            param_map[k, i] = 1.0
-        c["joint_map"] = joint_map
-        c["param_map"] = param_map
 
     # ----------------------------------------------------------------- names
     @property
@@ -175,9 +171,23 @@ class Robot:
             raise UserError(f"joint values: expected shape (K, {self.n_joints}), got {q.shape}")
         return q
 
-    def _values(self, q, deviations):
+    def _chunks(self, K):
+        step = max(int(self.chunk_size), 1)
+        return [slice(a, min(a + step, K)) for a in range(0, K, step)]
+
+    def _element_values(self, q, d):
+        """Per chain element a float or an array (K,): value + direction * q_k + deviation [mm or deg]."""
         c = self._cache
-        return c["base_values"] + q @ c["joint_map"] + self.deviation_vector(deviations) @ c["param_map"]
+        values = [float(v) for v in c["base_values"]]
+        for k, e in enumerate(c["param_elements"]):
+            values[e] += float(d[k])
+        for k, e in enumerate(c["joint_elements"]):
+            values[e] = values[e] + self.chain[e].direction * q[:, k]
+        return values
+
+    def _frames(self, q, d, record=()):
+        c = self._cache
+        return chain_frames(c["kinds"], c["axes"], self._element_values(q, d), q.shape[0], record)
 
     def _points(self, points):
         if points is None:
@@ -194,8 +204,15 @@ class Robot:
         origin : array, shape (K, 3), [mm]
         """
         q = self.check_joints(q)
-        ev = evaluate_chain(self._cache["kinds"], self._cache["axes"], self._values(q, deviations))
-        return ev.flange_rotation, ev.flange_origin
+        d = self.deviation_vector(deviations)
+        K = q.shape[0]
+        R = np.empty((K, 3, 3))
+        o = np.empty((K, 3))
+        for part in self._chunks(K):
+            F, p, _, _ = self._frames(q[part], d)
+            R[part] = F.transpose(2, 1, 0)
+            o[part] = p.T
+        return R, o
 
     def positions(self, q, deviations=None, points=None):
         r"""Positions of flange-frame points in the robot base frame.
@@ -212,43 +229,51 @@ class Robot:
         -------
         array, shape (K, n_points, 3), [mm]
         """
-        R, o = self.flange_pose(q, deviations)
+        q = self.check_joints(q)
+        d = self.deviation_vector(deviations)
         u = self._points(points)
-        return o[:, None, :] + np.einsum("kab,nb->kna", R, u)
+        out = np.empty((q.shape[0], u.shape[0], 3))
+        for part in self._chunks(q.shape[0]):
+            F, p, _, _ = self._frames(q[part], d)
+            for j, (ux, uy, uz) in enumerate(u):
+                out[part, j] = (p + F[0] * ux + F[1] * uy + F[2] * uz).T
+        return out
 
-    def _twists(self, q, deviations, elements, scale):
-        """Flange twists per unit of each element's value, in the base frame.
+    def _twists(self, q, d, elements, scale):
+        """Flange twist per unit of each element's value, component first.
 
-        Returns omega (K, 3, n) [rad per unit] and v (K, 3, n) [mm per unit],
-        v being the velocity of the flange origin.
+        Returns F (3, 3, K), omega (3, K, n) [rad per unit] and v (3, K, n)
+        [mm per unit], v being the velocity of the flange origin.
         """
-        c = self._cache
-        ev = evaluate_chain(c["kinds"], c["axes"], self._values(q, deviations), record=elements)
-        K, n = q.shape[0], len(elements)
-        omega = np.zeros((K, 3, n))
-        v = np.zeros((K, 3, n))
-        for col, e in enumerate(elements):
-            axis = ev.axes[:, col]
-            if c["kinds"][e] == "T":
-                v[:, :, col] = axis * scale[col]
-            else:
-                w = axis * (DEG * scale[col])
-                omega[:, :, col] = w
-                v[:, :, col] = np.cross(w, ev.flange_origin - ev.origins[:, col])
-        return ev, omega, v
+        F, p, axis, origin = self._frames(q, d, elements)
+        kinds = self._cache["kinds"]
+        rotation = np.array([kinds[e] == "R" for e in elements], dtype=float)
+        omega = axis * (scale * rotation * DEG)
+        lever = p[:, :, None] - origin
+        v = np.empty_like(omega)
+        v[0] = omega[1] * lever[2] - omega[2] * lever[1]
+        v[1] = omega[2] * lever[0] - omega[0] * lever[2]
+        v[2] = omega[0] * lever[1] - omega[1] * lever[0]
+        v += axis * (scale * (1.0 - rotation))
+        return F, omega, v
 
-    @staticmethod
-    def _point_columns(ev, omega, v, u):
+    def _point_jacobian(self, q, deviations, elements, scale, points):
         # v_p = v_F + omega x (p - p_F), with p - p_F = R_F u.
-        r = np.einsum("kab,nb->kna", ev.flange_rotation, u)  # (K, n_points, 3)
-        w = omega[:, None]                                     # (K, 1, 3, n)
-        rr = r[:, :, :, None]                                  # (K, n_points, 3, 1)
-        cross = np.empty(np.broadcast_shapes(w.shape, rr.shape))
-        cross[:, :, 0] = w[:, :, 1] * rr[:, :, 2] - w[:, :, 2] * rr[:, :, 1]
-        cross[:, :, 1] = w[:, :, 2] * rr[:, :, 0] - w[:, :, 0] * rr[:, :, 2]
-        cross[:, :, 2] = w[:, :, 0] * rr[:, :, 1] - w[:, :, 1] * rr[:, :, 0]
-        cross += v[:, None]
-        return cross
+        q = self.check_joints(q)
+        d = self.deviation_vector(deviations)
+        u = self._points(points)
+        scale = np.asarray(scale, dtype=float)
+        out = np.empty((q.shape[0], u.shape[0], 3, len(elements)))
+        for part in self._chunks(q.shape[0]):
+            F, w, v = self._twists(q[part], d, elements, scale)
+            for j, (ux, uy, uz) in enumerate(u):
+                r = F[0] * ux + F[1] * uy + F[2] * uz          # (3, Kc) [mm]
+                block = out[part, j]                              # (Kc, 3, n)
+                for c0, c1, c2 in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+                    np.multiply(w[c1], r[c2][:, None], out=block[:, c0])
+                    block[:, c0] -= w[c2] * r[c1][:, None]
+                    block[:, c0] += v[c0]
+        return out
 
     def parameter_jacobian(self, q, deviations=None, points=None):
         r"""Identification Jacobian :math:`\partial p_{kj} / \partial \pi`.
@@ -257,10 +282,8 @@ class Robot:
         -------
         array, shape (K, n_points, 3, n_params), [mm/mm or mm/deg]
         """
-        q = self.check_joints(q)
         elements = self._cache["param_elements"]
-        ev, omega, v = self._twists(q, deviations, elements, np.ones(len(elements)))
-        return self._point_columns(ev, omega, v, self._points(points))
+        return self._point_jacobian(q, deviations, elements, np.ones(len(elements)), points)
 
     def joint_jacobian(self, q, deviations=None, points=None):
         r"""Joint Jacobian :math:`\partial p_{kj} / \partial q` in the controller's convention.
@@ -269,11 +292,9 @@ class Robot:
         -------
         array, shape (K, n_points, 3, n_joints), [mm/deg or mm/mm]
         """
-        q = self.check_joints(q)
         elements = self._cache["joint_elements"]
         scale = np.array([self.chain[e].direction for e in elements])
-        ev, omega, v = self._twists(q, deviations, elements, scale)
-        return self._point_columns(ev, omega, v, self._points(points))
+        return self._point_jacobian(q, deviations, elements, scale, points)
 
     def flange_joint_jacobian(self, q, deviations=None):
         r"""Flange twist per joint unit: rows (v_F [mm], omega [rad]) per deg (or mm).
@@ -283,10 +304,15 @@ class Robot:
         array, shape (K, 6, n_joints)
         """
         q = self.check_joints(q)
+        d = self.deviation_vector(deviations)
         elements = self._cache["joint_elements"]
         scale = np.array([self.chain[e].direction for e in elements])
-        _, omega, v = self._twists(q, deviations, elements, scale)
-        return np.concatenate([v, omega], axis=1)
+        out = np.empty((q.shape[0], 6, len(elements)))
+        for part in self._chunks(q.shape[0]):
+            _, w, v = self._twists(q[part], d, elements, scale)
+            out[part, :3] = v.transpose(1, 0, 2)
+            out[part, 3:] = w.transpose(1, 0, 2)
+        return out
 
     def tool_point_jacobian(self, q, deviations=None):
         r""":math:`\partial p_{kj} / \partial u_j = R_F(q_k)`: array, shape (K, 3, 3), [mm/mm]."""
