@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model.errors import IdentifiabilityError, RobocalError
+from model.errors import IdentifiabilityError, RobocalError, UserError
 from model.unknowns import Unknowns
 
 from .information import plan_rho0
@@ -156,7 +156,7 @@ def monte_carlo_trial(robot, plan, test_poses, *, rng, sigma, known=None, fix=()
                                    known=known, fix=fix, stations=stations)
     deviations, tool_points = identifier(robot, measurements, known=known, fix=fix)
     model = CalibratedModel(robot, np.asarray(deviations, float), np.asarray(tool_points, float))
-    corrected = compensate(model, q0, position_only=position_only, check_limits=False)
+    corrected = compensate(model, q0, position_only=position_only, check_limits=False, check_singular=False)
     true_robot = truth.true_robot()
     target = _tcp(robot, q0)
     compensated = np.linalg.norm(_tcp(true_robot, corrected.q) - target, axis=1)
@@ -231,8 +231,10 @@ def evaluate(robot, plan, *, test_poses=None, sigma=0.01, known=None, fix=(), tr
     ------
     IdentifiabilityError
         When the plan cannot identify every unknown (rho0 infinite).
+    UserError
+        A test pose out of limits or near a singularity (it could not be compensated).
     """
-    from identify.compensate import generic_rank
+    from identify.compensate import CalibratedModel, TargetError, compensate, generic_rank
 
     if not isinstance(plan, Plan):
         q = robot.check_joints(plan)
@@ -248,6 +250,11 @@ def evaluate(robot, plan, *, test_poses=None, sigma=0.01, known=None, fix=(), tr
                                    "cannot identify every unknown: rho0 is infinite; add poses or "
                                    "use --fix / --known")
     position_only = generic_rank(robot, False) < 6
+    try:  # the test poses must be correctable: within limits, away from singularities
+        compensate(CalibratedModel(robot, np.zeros(len(robot.parameter_names)), robot.tool_points),
+                   q0, position_only=position_only)
+    except TargetError as e:
+        raise UserError(f"test pose {e.row + 1}: {e.message}") from None
     if trials <= 0:
         return EvaluationResult(rho0=rho0, position_only=position_only)
     start = time.perf_counter()

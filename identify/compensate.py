@@ -208,10 +208,10 @@ def generic_rank(robot, position_only, *, n_configs=8, seed=0, rtol=1e-8):
     return cached[key]
 
 
-def _task_jacobian(robot, q, position_only, orientation_length):
+def _task_jacobian(robot, q, position_only, orientation_length, flange_rotation=None):
     """Rows d(TCP)/dq [mm/deg] (and L * d(orientation)/dq [mm/deg]): shape (K, 3 or 6, n_joints)."""
     Jf = robot.flange_joint_jacobian(q)
-    R, _ = robot.flange_pose(q)
+    R = robot.flange_pose(q)[0] if flange_rotation is None else flange_rotation
     r = R @ robot.tcp                                          # (K, 3)
     J_tcp = Jf[:, :3] - skew(r) @ Jf[:, 3:]
     if position_only:
@@ -221,7 +221,7 @@ def _task_jacobian(robot, q, position_only, orientation_length):
 
 def compensate(model, q, *, position_only=False, max_iterations=50, position_tolerance=1e-9,
                orientation_tolerance=1e-11, singular_tolerance=1e-3, orientation_length=1000.0,
-               check_limits=True):
+               check_limits=True, check_singular=True):
     r"""Corrected joints of each nominal target ``q`` (see the module docstring).
 
     Parameters
@@ -243,7 +243,9 @@ def compensate(model, q, *, position_only=False, max_iterations=50, position_tol
     orientation_length : float, [mm]
         Length that makes orientation rows comparable with position rows.
     check_limits : bool
-        Raise when a correction leaves the joint limits.
+        Raise when a target or its correction leaves the joint limits.
+    check_singular : bool
+        Raise when a target or its correction is near a singularity.
 
     Returns
     -------
@@ -265,10 +267,12 @@ def compensate(model, q, *, position_only=False, max_iterations=50, position_tol
     R_goal = R_nom @ R_u.T                                      # flange orientation wanted
     rank = generic_rank(nominal, position_only)
 
-    inside = nominal.within_limits(q)
-    for k in np.flatnonzero(~inside):
-        raise TargetError(int(k), _limits_message(nominal, q[k], "target"))
-    _check_singular(nominal, q, position_only, rank, singular_tolerance, orientation_length, "target")
+    if check_limits:
+        inside = nominal.within_limits(q)
+        for k in np.flatnonzero(~inside):
+            raise TargetError(int(k), _limits_message(nominal, q[k], "target"))
+    if check_singular:
+        _check_singular(nominal, q, position_only, rank, singular_tolerance, orientation_length, "target")
 
     qc = q.copy()
     iterations = np.zeros(K, dtype=int)
@@ -287,7 +291,7 @@ def compensate(model, q, *, position_only=False, max_iterations=50, position_tol
             break
         iterations[active] += 1
         idx = np.flatnonzero(active)
-        A = _task_jacobian(identified, qc[idx], position_only, orientation_length)
+        A = _task_jacobian(identified, qc[idx], position_only, orientation_length, R_c[idx])
         if position_only:
             b = e_p[idx] + np.einsum("kij,kj->ki", A, qc[idx] - q[idx])
             for i, k in enumerate(idx):
@@ -307,8 +311,9 @@ def compensate(model, q, *, position_only=False, max_iterations=50, position_tol
         inside = nominal.within_limits(qc)
         for k in np.flatnonzero(~inside):
             raise TargetError(int(k), _limits_message(nominal, qc[k], "corrected joints"))
-    _check_singular(identified, qc, position_only, rank, singular_tolerance, orientation_length,
-                    "corrected joints")
+    if check_singular:
+        _check_singular(identified, qc, position_only, rank, singular_tolerance, orientation_length,
+                        "corrected joints")
     return CompensationResult(qc, q, err_p, np.degrees(err_r), iterations)
 
 

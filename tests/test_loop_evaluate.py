@@ -126,6 +126,7 @@ def test_cli_report_with_trials(tmp_path, capsys):
     (plan_to_csv(KR_PLAN), ["--fix", "px9"], "px9"),
     (plan_to_csv(KR_PLAN), ["--known", "robot"], "--known"),
     ("pose,q1,q2,q3,q4,q5,q6,repeats\n1,0,10,90,0,45,0,3\n", [], "outside the joint limits"),
+    (plan_to_csv(KR_PLAN), ["--test-pose=0,-90,90,0,0,0"], "test pose 1: target near a singularity"),
 ])
 def test_cli_errors_exit_2_one_line_no_report(tmp_path, capsys, plan_text, flags, message):
     plan = tmp_path / "plan.csv"
