@@ -170,3 +170,30 @@ def test_cli_result_without_covariance_or_bad_header(tmp_path, kr270, capsys):
     targets.write_text("q1,q2,q3,q4,q5\n76.7,-56.9,89.3,45.1,76.0\n")
     assert identify_main(["compensate", str(targets), "--result", str(result)]) == 2
     assert "q6" in capsys.readouterr().err
+
+
+def test_cli_with_an_identification_result(tmp_path, kr270, capsys):
+    import identify
+
+    plan = Plan(np.array([[38, -144, 110, 79, -35, -9], [-70, -3, 4, -160, 64, -69],
+                          [-36, -11, -95, -8, 95, 16], [-53, -57, 106, -93, 123, 110],
+                          [-167, -81, 19, -66, 122, 58], [137, -127, 33, -8, 57, -37]], float),
+                np.array([3, 3, 3, 3, 3, 3]))
+    measurements, truth = simulate(kr270, plan, rng=np.random.default_rng(8), sigma=0.01)
+    result = identify.identify(kr270, measurements)
+    path = tmp_path / "result.json"
+    path.write_text(json.dumps(identify.result_document(result, kr270)))
+    targets = tmp_path / "targets.csv"
+    targets.write_text("q1,q2,q3,q4,q5,q6\n" + "".join(",".join(str(v) for v in q) + "\n" for q in TARGETS))
+    assert identify_main(["compensate", str(targets), "--result", str(path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    q = np.array([[float(v) for v in line.split(",")[:6]] for line in lines[1:]])
+    error = np.array([float(line.split(",")[6]) for line in lines[1:]])
+    # The predicted error is the a-posteriori one: sqrt(trace(J0 C J0^T)) with the result's covariance.
+    m = model_from_result(json.loads(path.read_text()))
+    np.testing.assert_allclose(error, predicted_tcp_error(m, q), atol=1e-6)
+    assert np.all((error > 0.005) & (error < 0.2))
+    # The true robot lands near the target, within a few predicted errors; without compensation, mm away.
+    miss = np.linalg.norm(_tcp(truth.true_robot(), q) - _tcp(kr270, TARGETS), axis=1)
+    assert np.all(miss < 4 * error)
+    assert np.all(np.linalg.norm(_tcp(truth.true_robot(), TARGETS) - _tcp(kr270, TARGETS), axis=1) > 0.5)
