@@ -133,6 +133,12 @@ class Reduction:
         Rank check of the generated robot with station and tool columns.
     put_back : dict name -> IdentifiabilityReport
         Rank check of the generated robot with that one eliminated parameter added.
+    base_rank : int
+        Rank with the kept parameters, station and tool columns: adding an
+        eliminated parameter must leave it unchanged.
+    nuisance_dependent : list of (name, list of (name, coefficient))
+        Station or tool-point unknowns that depend on the other ones (then no
+        robot parameter can make the set identifiable: fix base or tool).
     """
 
     robot: object
@@ -141,11 +147,18 @@ class Reduction:
     eliminated: list
     check: IdentifiabilityReport
     put_back: dict
+    base_rank: int
+    nuisance_dependent: list
+
+    @property
+    def put_back_failures(self):
+        """Eliminated parameters that would raise the rank if put back (none, if the reduction is right)."""
+        return [n for n, r in self.put_back.items() if r.rank > self.base_rank]
 
     @property
     def verified(self):
         """Full rank, and rank deficient with any eliminated parameter put back."""
-        return self.check.full_rank and not any(r.full_rank for r in self.put_back.values())
+        return self.check.full_rank and not self.put_back_failures
 
     def report(self):
         """Plain-text account of the reduction: counts, kept, eliminated with reasons, checks."""
@@ -164,13 +177,17 @@ class Reduction:
             what = " ".join(f"{k:+.4g}*{n}" for n, k in combo) or "0 (no effect on the measurements)"
             lines.append(f"  {cand.name:<9} ({cand.group} {cand.transform}) = {what}")
         lines.append(f"check: {self.check.summary()}")
-        bad = [n for n, r in self.put_back.items() if r.full_rank]
+        for name, combo in self.nuisance_dependent:
+            what = " ".join(f"{k:+.4g}*{n}" for n, k in combo) or "0"
+            lines.append(f"note: the station and tool points alone cannot be told apart: {name} = {what}; "
+                         f"treat the base or the tool as known")
+        bad = self.put_back_failures
         if bad:
-            lines.append(f"put-back check FAILED: adding {' '.join(bad)} keeps full rank (not eliminated "
+            lines.append(f"put-back check FAILED: adding {' '.join(bad)} raises the rank (not eliminated "
                          f"for a reason)")
         else:
             lines.append(f"put-back check: each of the {len(self.put_back)} eliminated parameters, "
-                         f"added back, makes the Jacobian rank deficient")
+                         f"added back, adds no rank (the Jacobian becomes rank deficient)")
         return "\n".join(lines)
 
 
@@ -352,7 +369,11 @@ def reduce_structure(structure, n_configs=60, seed=0, rtol=1e-8, check_rtol=1e-9
     kept = tuple(c.name for c in complete.candidates if column[c.name] in selected)
     robot = _generated_robot(complete, kept)
 
+    nuisance_kept, _ = greedy_column_selection(H, nuisance, rtol=rtol)
+    nuisance_dependent = [(names[k], _equivalent(H, k, nuisance_kept, names))
+                          for k in nuisance if k not in nuisance_kept]
     kept_columns = sorted(nuisance + [column[n] for n in kept])
+    base_rank = column_rank_report(H[:, kept_columns], [names[k] for k in kept_columns], rtol=check_rtol).rank
     eliminated, put_back = [], {}
     for c in complete.candidates:
         if c.name in kept:
@@ -361,7 +382,7 @@ def reduce_structure(structure, n_configs=60, seed=0, rtol=1e-8, check_rtol=1e-9
         put_back[c.name] = column_rank_report(H[:, cols], [names[k] for k in cols], rtol=check_rtol)
         eliminated.append((c, _equivalent(H, column[c.name], kept_columns, names)))
     check = check_identifiability(robot, known=(), n_configs=n_configs, seed=seed, rtol=check_rtol)
-    return Reduction(robot, complete, kept, eliminated, check, put_back)
+    return Reduction(robot, complete, kept, eliminated, check, put_back, base_rank, nuisance_dependent)
 
 
 def reduce_structure_file(path, **options):

@@ -180,7 +180,7 @@ def test_reduce_command_writes_the_robot_file(tmp_path, capsys):
     assert main(["reduce", str(DATA / "kr270_structure.toml"), "-o", str(out)]) == 0
     printed = capsys.readouterr()
     assert "kept 18 principal parameters: " + " ".join(SPEC_18) in printed.out
-    assert "put-back check: each of the 24" in printed.out
+    assert "put-back check: each of the 24 eliminated parameters, added back, adds no rank" in printed.out
     robot = model.load_robot(out)
     assert robot.parameter_names == SPEC_18
     assert main(["reduce", str(DATA / "ur_structure.toml")]) == 0
@@ -200,3 +200,17 @@ def test_reduce_command_error_is_one_line_and_writes_nothing(tmp_path, capsys):
     assert "Traceback" not in err
     assert not out.exists()
     assert list(tmp_path.iterdir()) == [structure]
+
+
+def test_station_and_tool_that_cannot_be_told_apart_are_reported(tmp_path):
+    """planar2r's structure: a planar arm with one point cannot separate station z from tool z."""
+    text = model.dump_robot_toml(model.load_robot("planar2r")).replace(', param = "px1"', "")
+    path = tmp_path / "planar.toml"
+    path.write_text(text.replace(', param = "px2"', ""))
+    r = reduce_structure(load_structure(path))
+    assert [name for name, _ in r.nuisance_dependent] == ["t1.z"]
+    assert dict(r.nuisance_dependent[0][1]) == pytest.approx({"S1.tz": 1.0})
+    assert not r.verified and not r.check.full_rank and not r.put_back_failures
+    assert "cannot be told apart: t1.z = +1*S1.tz" in r.report()
+    # With base and tool known (as planar2r's file says) the generated set is identifiable.
+    assert check_identifiability(r.robot).full_rank
