@@ -53,7 +53,7 @@ from .identifiability import (IdentifiabilityReport, check_identifiability, colu
 from .unknowns import Unknowns, measurement_jacobian
 
 __all__ = ["Candidate", "CompleteModel", "Reduction", "build_complete_model", "reduce_structure",
-           "reduce_structure_file", "load_structure"]
+           "reduce_structure_file", "load_structure", "section3_rules"]
 
 _AXES = "xyz"
 
@@ -139,6 +139,8 @@ class Reduction:
     nuisance_dependent : list of (name, list of (name, coefficient))
         Station or tool-point unknowns that depend on the other ones (then no
         robot parameter can make the set identifiable: fix base or tool).
+    rules : dict name -> str
+        What the literal Section 3 rules eliminate (:func:`section3_rules`).
     """
 
     robot: object
@@ -149,6 +151,17 @@ class Reduction:
     put_back: dict
     base_rank: int
     nuisance_dependent: list
+    rules: dict
+
+    @property
+    def rule_mismatch(self):
+        """(eliminated numerically without a rule, eliminated by a rule yet kept)."""
+        eliminated = {c.name for c, _ in self.eliminated}
+        return (sorted(eliminated - set(self.rules), key=self._order),
+                sorted(set(self.rules) - eliminated, key=self._order))
+
+    def _order(self, name):
+        return [c.name for c in self.complete.candidates].index(name)
 
     @property
     def put_back_failures(self):
@@ -175,12 +188,19 @@ class Reduction:
         ]
         for cand, combo in self.eliminated:
             what = " ".join(f"{k:+.4g}*{n}" for n, k in combo) or "0 (no effect on the measurements)"
-            lines.append(f"  {cand.name:<9} ({cand.group} {cand.transform}) = {what}")
+            why = self.rules.get(cand.name, "no Section 3 rule applies; numerically dependent")
+            lines.append(f"  {cand.name:<9} ({cand.group} {cand.transform}) = {what}   [{why}]")
         lines.append(f"check: {self.check.summary()}")
         for name, combo in self.nuisance_dependent:
             what = " ".join(f"{k:+.4g}*{n}" for n, k in combo) or "0"
             lines.append(f"note: the station and tool points alone cannot be told apart: {name} = {what}; "
                          f"treat the base or the tool as known")
+        unruled, overruled = self.rule_mismatch
+        if not unruled and not overruled:
+            lines.append("rules: the literal Section 3 rules (with the clarifications) eliminate exactly these")
+        if overruled:
+            lines.append(f"rules: a Section 3 rule would also eliminate {' '.join(overruled)}, "
+                         f"which is identifiable here (kept)")
         bad = self.put_back_failures
         if bad:
             lines.append(f"put-back check FAILED: adding {' '.join(bad)} raises the rank (not eliminated "
@@ -317,6 +337,102 @@ def _generated_robot(complete, kept):
     return s.replace(chain=tuple(chain), description=description)
 
 
+def section3_rules(complete, angle_tol=1e-9, length_tol=1e-9):
+    r"""The paper's elimination rules, applied literally to the nominal geometry.
+
+    Section 3, Step 2, for consecutive joints j - 1, j (axes compared at the
+    nominal geometry, joints at zero; ``angle_tol`` on |cos| or |sin|):
+
+    - revolute, :math:`e_j \perp e_{j-1}`: the rotation of link j - 1 about an
+      axis parallel to :math:`e_j`;
+    - revolute after revolute, :math:`e_j \parallel e_{j-1}`: the translation of link j - k
+      (k >= 1 minimal) perpendicular to the axes and to their nominal common
+      normal (the issue's clarification; skipped when the axes coincide,
+      common normal shorter than ``length_tol`` [mm]);
+    - prismatic, :math:`e_j \perp e_{j-1}`: the translation of link j - 1 along
+      :math:`e_j`; prismatic, parallel: the translation along :math:`e_j` of
+      link j - k, k minimal;
+
+    and the remarks: base and tool terms (Remarks 1, 4, 5: station and tool
+    points), :math:`\Delta q_1`, :math:`\Delta q_n` (Remark 2), link n
+    (Remark 3), and a translation along the last joint's axis in link n - 1
+    (the issue's clarification: it merges into the tool).
+
+    Returns
+    -------
+    dict name -> str
+        The candidates these rules eliminate, each with the rule that does it.
+        Skew axes and some prismatic arrangements have no rule: compare with
+        the numerical reduction (:attr:`Reduction.rule_mismatch`).
+    """
+    from .kinematics import evaluate_chain
+
+    chain = complete.robot.chain
+    values = np.array([[e.value for e in chain]])
+    ev = evaluate_chain([e.kind for e in chain], [e.axis for e in chain], values, record=range(len(chain)))
+    axis_of = {i: ev.axes[0, i] for i in range(len(chain))}
+    origin_of = {i: ev.origins[0, i] for i in range(len(chain))}
+    joints = [i for _, i in sorted((e.joint, i) for i, e in enumerate(chain) if e.joint is not None)]
+    n = len(joints)
+    kinds = [chain[i].kind for i in joints]
+    e = [axis_of[i] for i in joints]
+    o = [origin_of[i] for i in joints]
+    by_link = {}
+    for cand in complete.candidates:
+        if cand.group == "link":
+            by_link.setdefault(cand.number, []).append(cand)
+
+    def parallel(a, b):
+        return abs(abs(float(np.dot(a, b))) - 1.0) < angle_tol
+
+    def candidate(link, kind, direction):
+        for cand in by_link.get(link, ()):
+            if cand.transform[0] == kind and parallel(axis_of[cand.element], direction):
+                return cand
+        return None
+
+    rules = {}
+    for cand in complete.candidates:
+        if cand.group in ("base", "tool"):
+            rules[cand.name] = "Remarks 1, 4, 5: " + ("station pose" if cand.group == "base" else "tool points")
+        elif cand.group == "link" and cand.number == n:
+            rules[cand.name] = "Remark 3: last link, merged into the tool"
+    rules["dq1"] = "Remark 2: first joint offset, merged into the base"
+    rules[f"dq{n}"] = "Remark 2: last joint offset, merged into the tool"
+    last = candidate(n - 1, "T", e[n - 1]) if n >= 2 else None
+    if last is not None:
+        rules.setdefault(last.name, f"translation along joint {n}'s axis (the last): merged into the tool")
+    for j in range(2, n + 1):
+        a, b = e[j - 2], e[j - 1]
+        perpendicular = abs(float(np.dot(a, b))) < angle_tol
+        found, rule = None, None
+        if kinds[j - 1] == "R" and perpendicular:
+            found = candidate(j - 1, "R", b)
+            rule = f"e{j} perpendicular to e{j - 1}: rotation about joint {j}'s axis"
+        elif kinds[j - 1] == "R" and kinds[j - 2] == "R" and parallel(a, b):
+            d = o[j - 1] - o[j - 2]
+            normal = d - np.dot(d, b) * b
+            if np.linalg.norm(normal) > length_tol:
+                target = np.cross(b, normal / np.linalg.norm(normal))
+                for k in range(1, j):
+                    found = candidate(j - k, "T", target)
+                    if found is not None:
+                        break
+                rule = f"e{j} parallel to e{j - 1}: translation perpendicular to their common normal"
+        elif kinds[j - 1] == "T" and perpendicular:
+            found = candidate(j - 1, "T", b)
+            rule = f"e{j} perpendicular to e{j - 1}: translation along prismatic joint {j}"
+        elif kinds[j - 1] == "T" and parallel(a, b):
+            for k in range(1, j):
+                found = candidate(j - k, "T", b)
+                if found is not None:
+                    break
+            rule = f"e{j} parallel to e{j - 1}: translation along prismatic joint {j}"
+        if found is not None:
+            rules.setdefault(found.name, "Section 3 rule, " + rule)
+    return rules
+
+
 def _equivalent(H, target, basis, names, significance=0.02):
     r"""Least-squares :math:`h_t \approx \sum_k a_k h_k` in physical units.
 
@@ -382,7 +498,8 @@ def reduce_structure(structure, n_configs=60, seed=0, rtol=1e-8, check_rtol=1e-9
         put_back[c.name] = column_rank_report(H[:, cols], [names[k] for k in cols], rtol=check_rtol)
         eliminated.append((c, _equivalent(H, column[c.name], kept_columns, names)))
     check = check_identifiability(robot, known=(), n_configs=n_configs, seed=seed, rtol=check_rtol)
-    return Reduction(robot, complete, kept, eliminated, check, put_back, base_rank, nuisance_dependent)
+    return Reduction(robot, complete, kept, eliminated, check, put_back, base_rank, nuisance_dependent,
+                     section3_rules(complete))
 
 
 def reduce_structure_file(path, **options):

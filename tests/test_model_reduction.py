@@ -123,6 +123,18 @@ def test_generated_set_is_complete_and_irreducible(reductions, name):
     assert r.verified
 
 
+def test_literal_rules_with_the_clarifications_agree_with_the_numerical_reduction(reductions):
+    """KR-270 and UR: the Section 3 rules read from the nominal axes give exactly the greedy eliminations."""
+    for name in ("kr270", "ur"):
+        assert reductions[name].rule_mismatch == ([], []), name
+    for name, r in reductions.items():
+        unruled, overruled = r.rule_mismatch
+        assert overruled == [], f"{name}: a rule eliminates identifiable {overruled}"
+    # Rules do not cover a rotation about a prismatic axis, nor skew axes: the greedy does.
+    assert reductions["stanford"].rule_mismatch[0] == ["phix2"]
+    assert set(reductions["skew"].rule_mismatch[0]) == {"phix3", "phiy4"}
+
+
 def test_ur_parallel_axes_drop_the_translation_perpendicular_to_the_common_normal(reductions):
     r = reductions["ur"]
     kept = set(r.kept)
