@@ -18,6 +18,10 @@ together, :func:`solve_two_step` alternates the paper's step 1 (stations and
 tool, eq. 19) and step 2 (robot parameters, eq. 22), both linearised exactly.
 """
 
+import contextlib
+import os
+import sys
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -129,6 +133,28 @@ def build_step(normal, columns, x, lower, upper, damping=0.0, scale=None):
     return LeastSquaresStep(P, c, lb, ub, scale, columns, damping)
 
 
+@contextlib.contextmanager
+def _quiet_backend():
+    """Keep a backend's banner off our stdout (some print from C) and its warnings off stderr."""
+    try:
+        sys.stdout.flush()
+        fd = sys.stdout.fileno()
+        saved = os.dup(fd)
+    except (AttributeError, OSError, ValueError):
+        saved = None
+    try:
+        if saved is not None:
+            with open(os.devnull, "w") as devnull:
+                os.dup2(devnull.fileno(), fd)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        if saved is not None:
+            os.dup2(saved, fd)
+            os.close(saved)
+
+
 def _solve_linear(P, b):
     try:
         L = np.linalg.cholesky(P)
@@ -189,8 +215,9 @@ def solve_step(step, qp_solver="clarabel"):
     lb = np.where(np.isfinite(step.lb), step.lb, -np.inf)
     ub = np.where(np.isfinite(step.ub), step.ub, np.inf)
     try:
-        z0 = qpsolvers.solve_qp(sparse.csc_matrix(step.P), step.c, lb=lb, ub=ub, solver=qp_solver,
-                                verbose=False)
+        with _quiet_backend():
+            z0 = qpsolvers.solve_qp(sparse.csc_matrix(step.P), step.c, lb=lb, ub=ub, solver=qp_solver,
+                                    verbose=False)
     except Exception as e:  # backend failures, in our words
         raise SolverError(f"QP solver {qp_solver!r} failed on a bounded least-squares step: {e}") from e
     if z0 is None:
