@@ -1,11 +1,16 @@
 r"""Can these data identify these unknowns? Rank of the column-scaled Jacobian.
 
-.. math:: \tilde H = H D^{-1} = Q R, \qquad \tilde H = U S V^T \ (S \text{ from } R)
+.. math:: \tilde H = H D^{-1}, \qquad \tilde H^T \tilde H = V \Lambda V^T, \qquad
+          s_i = \|\tilde H v_i\| \ (\text{for small } \lambda_i)
 
-A singular value below ``rtol`` times the largest is a combination
-:math:`\tilde H v \approx 0` that leaves every measurement unchanged: it is
-reported by name (the null-space basis brought to reduced echelon form, so
-that each combination has one leading unknown), and nothing is estimated.
+The eigen-decomposition of the scaled normal matrix gives the right singular
+vectors; a small singular value is then recomputed directly as
+:math:`\|\tilde H v_i\|`, which is accurate to rounding of :math:`\tilde H`
+itself (not of its square). A singular value below ``rtol`` times the largest
+is a combination :math:`\tilde H v \approx 0` that leaves every measurement
+unchanged: it is reported by name (the null-space basis brought to reduced
+echelon form, so that each combination has one leading unknown), and nothing
+is estimated.
 """
 
 from dataclasses import dataclass
@@ -51,24 +56,31 @@ class RankReport:
         return float(s[0] / s[-1]) if s[-1] > 0 else np.inf
 
 
-def rank_report(H, names, rtol=1e-9):
-    """Rank-revealing factorisation of the whitened Jacobian ``H`` (n_obs, n_x) by columns ``names``."""
+def rank_report(H, names, rtol=1e-9, N=None, refine_below=1e-4):
+    """Rank-revealing decomposition of the whitened Jacobian ``H`` (n_obs, n_x) by columns ``names``.
+
+    ``N`` is :math:`H^T H` when already computed.
+    """
     H = np.asarray(H, dtype=float)
     n = H.shape[1]
     if n == 0:
         return RankReport(tuple(names), np.zeros(0), 0, np.zeros((0, 0)), np.zeros(0))
-    scale = np.sqrt(np.einsum("ij,ij->j", H, H))
-    scale_safe = np.where(scale > 0, scale, 1.0)
-    Hs = H / scale_safe
-    if Hs.shape[0] > n:
-        Rm = np.linalg.qr(Hs, mode="r")
-    else:
-        Rm = Hs
-    _, s, Vt = np.linalg.svd(Rm, full_matrices=True)
-    s_full = np.zeros(n)
-    s_full[:s.size] = s
-    rank = int(np.sum(s_full > rtol * s_full[0])) if s_full[0] > 0 else 0
-    return RankReport(tuple(names), s_full, rank, Vt[rank:].T, scale)
+    if N is None:
+        N = np.einsum("ri,rj->ij", H, H)
+    scale = np.sqrt(np.clip(np.diag(N), 0.0, None))
+    safe = np.where(scale > 0, scale, 1.0)
+    # SVD of the symmetric PSD scaled normal matrix = its eigen-decomposition (LAPACK's gesdd is
+    # also steadier than syevd on busy machines).
+    V, lam, _ = np.linalg.svd(N / np.outer(safe, safe))
+    s = np.sqrt(lam)
+    if s[0] > 0:
+        small = np.flatnonzero(s < refine_below * s[0])
+        if small.size:
+            s[small] = np.linalg.norm((H / safe) @ V[:, small], axis=0)
+    order = np.argsort(-s, kind="stable")
+    s, V = s[order], V[:, order]
+    rank = int(np.sum(s > rtol * s[0])) if s[0] > 0 else 0
+    return RankReport(tuple(names), s, rank, V[:, rank:], scale)
 
 
 def describe_combination(coefficients, names, threshold=0.05):
@@ -91,13 +103,13 @@ def _echelon(null_space):
     return np.linalg.solve(B[:, lead], B), lead
 
 
-def require_identifiable(H, names, n_obs, *, source="the measurements", rtol=1e-9, max_listed=4):
+def require_identifiable(H, names, n_obs, *, source="the measurements", rtol=1e-9, max_listed=4, N=None):
     """Raise :class:`IdentifiabilityError` unless ``H`` has full column rank and dof > 0.
 
     Returns the :class:`RankReport` otherwise.
     """
     names = tuple(names)
-    rep = rank_report(H, names, rtol=rtol)
+    rep = rank_report(H, names, rtol=rtol, N=N)
     if not rep.full_rank:
         combos, lead = _echelon(rep.null_space)
         alone = [names[lead[i]] for i in range(combos.shape[0])

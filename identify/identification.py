@@ -41,7 +41,7 @@ METHODS = ("joint", "two-step")
 
 def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="joint",
              qp_solver="clarabel", tracker_noise=None, max_iterations=None, tolerance=1e-10,
-             sampling=0, rng=None, rank_rtol=1e-9, condition_warning=1e6, correlation_threshold=0.95):
+             sampling=0, rng=None, rank_rtol=1e-9, condition_warning=1e4, correlation_threshold=0.95):
     r"""Identify the robot's geometry, the tracker stations and the tool points.
 
     .. math:: \hat x = \arg\min_x \sum_r \|L_r (y_r - f_r(x))\|^2,\ lb \le \Delta\pi \le ub,
@@ -111,8 +111,9 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
 
     # 1-2. Initial guess, identifiability at it.
     start = initial_estimate(robot, measurements, unknowns, whitening=L)
-    _, H0 = problem.linearize(start)
-    require_identifiable(H0, names, problem.n_obs, source=measurements.source, rtol=rank_rtol)
+    r0, H0 = problem.linearize(start)
+    require_identifiable(H0, names, problem.n_obs, source=measurements.source, rtol=rank_rtol,
+                         N=NormalEquations.from_linearization(r0, H0).N)
 
     # 3. Before: nominal robot, best-fit stations and tool points.
     before, before_report, _, _ = solve_joint(problem, start, columns=np.arange(n_par, n_x),
@@ -132,15 +133,16 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
     cost = float(r @ r)
 
     # Bounds held at the optimum: the active set of the undamped step there.
+    normal = report.normal
     active = np.zeros(n_x, dtype=bool)
     if np.any(np.isfinite(lower)) or np.any(np.isfinite(upper)):
-        step = build_step(NormalEquations.from_linearization(r, H), np.arange(n_x), x, lower, upper)
+        step = build_step(normal, np.arange(n_x), x, lower, upper)
         _, active = solve_step(step, qp_solver)
     free = ~active
 
     # 5. Uncertainty and residuals.
     variance_scale = isotropic_equivalent_variance(measurements.xyz, tracker_noise)
-    unc = posterior(H, cost, free, names, variance_scale=variance_scale)
+    unc = posterior(H, cost, free, names, variance_scale=variance_scale, N=normal.N)
     if not np.isfinite(unc.condition):
         raise IdentifiabilityError(f"{measurements.source}: the Jacobian at the estimate is singular; "
                                    "the data cannot identify all unknowns", names)

@@ -75,6 +75,7 @@ class SolveReport:
     step1_iterations: int = 0
     step2_iterations: int = 0
     history: list = field(default_factory=list)
+    normal: object = None   # NormalEquations at the returned estimate
 
 
 def check_qp_solver(name):
@@ -99,7 +100,8 @@ class NormalEquations:
 
     @classmethod
     def from_linearization(cls, r, H):
-        return cls(H.T @ H, H.T @ r, float(r @ r))
+        # einsum rather than BLAS: steady on busy machines where threaded GEMM stalls.
+        return cls(np.einsum("ri,rj->ij", H, H), np.einsum("ri,r->i", H, r), float(r @ r))
 
 
 def build_step(normal, columns, x, lower, upper, damping=0.0, scale=None):
@@ -280,7 +282,7 @@ def solve_joint(problem, estimate, *, columns=None, max_iterations=100, toleranc
     with_parameters = bool(np.any(columns < problem.unknowns.n_parameters))
     r, H = problem.linearize(estimate, parameters=with_parameters)
     normal = NormalEquations.from_linearization(r, H)
-    report = SolveReport(normal.cost, 0, False)
+    report = SolveReport(normal.cost, 0, False, normal=normal)
     if columns.size == 0:
         report.converged = True
         return estimate, report, r, H
@@ -304,6 +306,7 @@ def solve_joint(problem, estimate, *, columns=None, max_iterations=100, toleranc
         normal = NormalEquations.from_linearization(r, H)
         report.history.append(normal.cost)
     report.cost = normal.cost
+    report.normal = normal
     return estimate, report, r, H
 
 
@@ -358,4 +361,5 @@ def solve_two_step(problem, estimate, *, max_iterations=5000, tolerance=1e-10, q
             report.converged = pred0 <= roundoff * normal.cost
             break
     report.cost = normal.cost
+    report.normal = normal
     return estimate, report, r, H

@@ -2,10 +2,11 @@ r"""How well the unknowns are known: a-posteriori covariance, std and Student-t 
 
 .. math::
     s^2 = \frac{\sum_r |L_r e_r|^2}{\nu}, \quad \nu = 3 n_{rows} - n_{free}, \qquad
-    \mathrm{cov}(\hat x) = s^2\, (H^T W H)^{-1} = s^2\, D^{-1} (\tilde R^T \tilde R)^{-1} D^{-1}
+    \mathrm{cov}(\hat x) = s^2\, (H^T W H)^{-1} = s^2\, D^{-1} (\tilde H^T \tilde H)^{-1} D^{-1}
 
-(eqs. 27 and 29 with the noise scale estimated from the residuals); ``R~`` from
-the QR factorisation of the column-scaled whitened Jacobian. Unknowns held on a
+(eqs. 27 and 29 with the noise scale estimated from the residuals), :math:`\tilde H`
+the column-scaled whitened Jacobian (its normal matrix has unit diagonal, and
+its condition number is that of the data). Unknowns held on a
 bound are treated as fixed: zero rows and columns, not counted in
 :math:`n_{free}`. The 95 % interval is :math:`\hat x \pm t_{0.975,\nu}\,\sigma_x`.
 
@@ -68,7 +69,7 @@ def student_t_quantile(dof, p=0.975):
     return float(stdtrit(dof, p))
 
 
-def posterior(H, cost, free, names, *, variance_scale=1.0, correlation_threshold=0.95):
+def posterior(H, cost, free, names, *, variance_scale=1.0, correlation_threshold=0.95, N=None):
     """Uncertainty of x from the whitened Jacobian at the optimum.
 
     Parameters
@@ -83,7 +84,11 @@ def posterior(H, cost, free, names, *, variance_scale=1.0, correlation_threshold
     variance_scale : float, [mm²]
         Mean per-coordinate variance of the weight model (1 for unit weights).
     correlation_threshold : float
+    N : array, shape (n_x, n_x), optional
+        :math:`H^T H` when already computed.
     """
+    from .identifiability import rank_report
+
     n_obs, n_x = H.shape
     free = np.asarray(free, dtype=bool)
     n_free = int(free.sum())
@@ -91,15 +96,21 @@ def posterior(H, cost, free, names, *, variance_scale=1.0, correlation_threshold
     chi2_dof = cost / dof if dof > 0 else np.nan
     cov = np.zeros((n_x, n_x))
     condition = 1.0
+    if N is None:
+        N = np.einsum("ri,rj->ij", H, H)
     if n_free:
-        Hf = H[:, free]
-        scale = np.sqrt(np.einsum("ij,ij->j", Hf, Hf))
-        scale = np.where(scale > 0, scale, 1.0)
-        Rm = np.linalg.qr(Hf / scale, mode="r")
-        s = np.linalg.svd(Rm, compute_uv=False)
-        condition = float(s[0] / s[-1]) if s[-1] > 0 else np.inf
-        Rinv = np.linalg.solve(Rm, np.eye(n_free))
-        cov_s = Rinv @ Rinv.T
+        Nf = N[np.ix_(free, free)]
+        rep = rank_report(H[:, free], [n for n, f in zip(names, free) if f], N=Nf)
+        condition = rep.condition
+        scale = np.where(rep.scale > 0, rep.scale, 1.0)
+        Ns = Nf / np.outer(scale, scale)
+        try:
+            L = np.linalg.cholesky(Ns)
+            Linv = np.linalg.solve(L, np.eye(n_free))
+            cov_s = Linv.T @ Linv
+        except np.linalg.LinAlgError:
+            condition = np.inf
+            cov_s = np.full((n_free, n_free), np.nan)
         cov[np.ix_(free, free)] = chi2_dof * cov_s / np.outer(scale, scale)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     t95 = student_t_quantile(dof) if dof > 0 else np.inf

@@ -1,0 +1,90 @@
+"""Timing of identification: 18 x 3 and 10,000 x 3 configurations x points, in-process and whole command.
+
+Targets (issue 3): under 0.05 s (18 configurations) and under 3 s (10,000) in-process.
+Run after installing: ``python benchmarks/identify.py [--repeats R]``. (This file is named like
+the ``identify`` package; it re-runs itself with ``python -P`` so that its own directory does not
+shadow the package.)
+"""
+
+import os
+import sys
+
+if __name__ == "__main__" and not sys.flags.safe_path:
+    os.execv(sys.executable, [sys.executable, "-P", *sys.argv])
+
+import argparse  # noqa: E402
+import subprocess  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from doe.simulate import simulate  # noqa: E402
+from identify import identify, measurements_to_csv  # noqa: E402
+from model import load_robot  # noqa: E402
+
+
+def feasible_configurations(robot, n, rng):
+    """``n`` configurations uniform in the joint limits with every point inside the work cell."""
+    lim = robot.joint_limits
+    out = []
+    while len(out) < n:
+        q = rng.uniform(lim[:, 0], lim[:, 1], size=(2 * n, robot.n_joints))
+        out.extend(q[robot.within_workcell(q)][: n - len(out)])
+    return np.array(out)
+
+
+def time_in_process(robot, measurements, repeats, **kwargs):
+    identify(robot, measurements, **kwargs)  # warm caches, imports
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        result = identify(robot, measurements, **kwargs)
+        times.append(time.perf_counter() - t)
+    return np.median(times), np.min(times), result
+
+
+def time_command(path, directory, repeats):
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "identify", str(path), "-o", str(directory / "result.json")],
+                              capture_output=True, text=True)
+        times.append(time.perf_counter() - t)
+        if done.returncode != 0:
+            raise SystemExit(f"command failed: {done.stderr}")
+    return np.median(times)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=20, help="in-process repeats for 18 configs (default 20)")
+    args = parser.parse_args(argv)
+    robot = load_robot("kr270")
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}, "
+          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for n_configs, repeats, cmd_repeats in ((18, args.repeats, 3), (10_000, 3, 1)):
+            rng = np.random.default_rng(n_configs)
+            q = feasible_configurations(robot, n_configs, rng)
+            m, _ = simulate(robot, q, rng=rng, sigma=0.05, deviation_std=(0.5, 0.03))
+            median, best, result = time_in_process(robot, m, repeats)
+            line = (f"{n_configs:>6} configs x 3 points: identify() median {median:.4f} s (best {best:.4f} s), "
+                    f"{result.iterations} iterations (+{result.before_iterations} for 'before'), "
+                    f"sigma {result.sigma:.4f} mm")
+            print(line)
+            if n_configs == 18:
+                med2, _, two = time_in_process(robot, m, max(3, repeats // 4), method="two-step")
+                print(f"{'':>6}   two-step: median {med2:.4f} s, {two.iterations} alternations "
+                      f"(step 1: {two.step_iterations[0]}, step 2: {two.step_iterations[1]}), "
+                      f"cost relative difference {abs(two.cost - result.cost) / result.cost:.2e}")
+            path = tmp / f"meas_{n_configs}.csv"
+            path.write_text(measurements_to_csv(m))
+            print(f"{'':>6}   whole command (python -m identify, read CSV, write result.json): "
+                  f"{time_command(path, tmp, cmd_repeats):.3f} s")
+
+
+if __name__ == "__main__":
+    main()
