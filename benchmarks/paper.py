@@ -107,26 +107,33 @@ def fig7(trials):
 def table3(seed=0):
     import doe
 
-    print("Table 3-style: KR-270 at the paper's test pose, rho0 [mm] (sigma 0.01 mm) of doe.design plans,")
-    print("  N measurements over m distinct poses (repeats differ by at most one); time per design")
+    print("Table 3-style: KR-270 at the paper's test pose (all 18 parameters, station and tool unknown,")
+    print("  sigma 0.01 mm): rho0 [um] of doe.design plans with N measurements over m distinct poses")
+    print("  (repeats differing by at most one), the relaxed bound, and the seconds per plan")
     robot = model.load_robot("kr270")
-    Ns, ms = (6, 12, 18, 36), (6, 9, 12, 18)
-    cells, times = {}, {}
-    for m in ms:
-        for N in Ns:
-            if m > N:
-                continue
-            t = time.perf_counter()
-            result = doe.design(robot, measurements=N, poses=m, seed=seed)
-            times[(N, m)] = time.perf_counter() - t
-            cells[(N, m)] = result.rho0
-    print(f"  {'N':>4} | " + " ".join(f"{'m = ' + str(m):>16}" for m in ms))
+    Ns, ms = (6, 12, 18, 36), (5, 6, 9, 12, 18)
+    t = time.perf_counter()
+    base = doe.design(robot, measurements=max(Ns), seed=seed, random_plans=1)
+    space = base.context
+    print(f"  candidate space and relaxation built in {time.perf_counter() - t:.1f} s; "
+          f"fewest distinct poses m = {space.m_min}")
+    header = " ".join(f"{'m = ' + str(m):>14}" for m in ms) + f" {'m free':>14} {'bound':>7}"
+    print(f"  {'N':>4} | {header}")
     for N in Ns:
         row = []
-        for m in ms:
-            row.append(f"{cells[(N, m)]:9.5f} ({times[(N, m)]:4.1f}s)" if (N, m) in cells else " " * 16)
-        print(f"  {N:4d} | " + " ".join(row))
-    print("  paper (another 6-dof arm): N=12 gives 0.0319 (3x4), 0.0301 (4x3, 6x2, 12x1); 3x4 is 6% worse")
+        for m in list(ms) + [None]:
+            if m is not None and (m > N or m < space.m_min):
+                row.append(" " * 14)
+                continue
+            t = time.perf_counter()
+            plan, _, _ = space.plan("test-pose", N, m)
+            rho0 = space.rho0(plan.q, plan.repeats)
+            label = f"{rho0 * 1e3:6.3f}" + (f" m={plan.poses:<2d}" if m is None else f" {time.perf_counter() - t:4.1f}s")
+            row.append(f"{label:>14}")
+        bound, _ = space.relaxed_rho0(N)
+        print(f"  {N:4d} | " + " ".join(row) + f" {bound * 1e3:7.3f}")
+    print("  paper (another 6-dof arm, 9 parameters): N = 12 gives 31.9 um with 3 x 4 and 30.1 um with")
+    print("  4 x 3, 6 x 2 and 12 x 1: repeating a few optimal poses costs a few percent at most")
     print()
 
 
