@@ -372,12 +372,13 @@ def truth_document(truth, **extra):
         estimate = float(nominal + d)
         parameters.append({"name": name, "unit": unit, "nominal": float(nominal), "estimate": estimate,
                            "deviation": float(d), "std": 0.0, "ci95": [estimate, estimate],
-                           "at_bound": False})
+                           "at_bound": False, "fixed": name in truth.fix})
     stations = [{"id": sid, "translation": [float(v) for v in t],
                  "rotation": [float(v) for v in np.degrees(vector_from_rotation(R))],
-                 "std": [0.0] * 6}
+                 "std": [0.0] * 6, "known": "base" in truth.known}
                 for sid, (R, t) in truth.station_poses.items()]
-    tool = [{"point": j + 1, "estimate": [float(v) for v in p], "std": [0.0, 0.0, 0.0]}
+    tool = [{"point": j + 1, "estimate": [float(v) for v in p], "std": [0.0, 0.0, 0.0],
+             "known": "tool" in truth.known}
             for j, p in enumerate(truth.tool_points)]
     unknowns = Unknowns.build(robot, known=truth.known, fix=truth.fix,
                               station_ids=tuple(truth.station_poses))
@@ -397,6 +398,8 @@ def truth_document(truth, **extra):
         "tcp": [float(v) for v in truth.tcp],
         "sigma": sigma,
         "noise": _residual_stats(truth.noise),
+        "known": list(truth.known),
+        "fix": list(truth.fix),
         "covariance": {"names": list(unknowns.names),
                        "matrix": [[0.0] * unknowns.size for _ in range(unknowns.size)]},
         "simulation": {**truth.info, **noise, "known": list(truth.known), "fix": list(truth.fix)},
