@@ -21,7 +21,7 @@ import numpy as np
 
 from model.errors import IdentifiabilityError, UserError
 from model.tool import moved_tcp
-from model.unknowns import Unknowns
+from model.unknowns import Unknowns, parse_known
 
 from .bounds import bound_vectors, parameter_bounds
 from .identifiability import require_identifiable
@@ -97,7 +97,9 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
         raise UserError(f"--method {method!r}: expected one of {', '.join(METHODS)}")
     if tracker_noise is not None:
         tracker_noise = check_tracker_noise(tracker_noise)
-    fix = tuple(fix)
+    fix = (fix,) if isinstance(fix, str) else tuple(fix)
+    if isinstance(known, str):
+        known = parse_known(known)
     known = robot.known if known is None else tuple(known)
     unknowns = Unknowns.build(robot, known=known, fix=fix, station_ids=measurements.station_ids)
     all_bounds = parameter_bounds(robot, bounds)
@@ -143,7 +145,9 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
     # 5. Uncertainty and residuals.
     variance_scale = isotropic_equivalent_variance(measurements.xyz, tracker_noise)
     unc = posterior(H, cost, free, names, variance_scale=variance_scale, N=normal.N)
-    if not np.isfinite(unc.condition):
+    if not unc.condition * rank_rtol < 1.0:  # rank lost at the estimate (or NaN): name what
+        require_identifiable(H[:, free], [n for n, f in zip(names, free) if f], problem.n_obs,
+                             source=measurements.source, rtol=rank_rtol)
         raise IdentifiabilityError(f"{measurements.source}: the Jacobian at the estimate is singular; "
                                    "the data cannot identify all unknowns", names)
     after_residuals = analyse_residuals(problem.residuals(final), measurements)

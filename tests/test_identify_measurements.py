@@ -27,12 +27,6 @@ def _file(tmp_path, text, name="meas.csv"):
     return path
 
 
-def _plausible_rows(kr270):
-    """Rows of two configs measured from two stations, in mm, plausible for kr270."""
-    m, _ = simulate_measurements(kr270, np.random.default_rng(0), n_configs=4, n_stations=2)
-    return measurements_to_csv(m)
-
-
 def test_reads_stations_missing_points_and_repeated_configs(tmp_path, kr270):
     text = "\n".join([
         "# a comment line", HEADER,
@@ -124,16 +118,13 @@ def test_empty_missing_and_header_only_files(tmp_path, kr270):
 
 
 def test_joints_outside_limits_warn_with_line(tmp_path, kr270):
-    text = _plausible_rows(kr270).splitlines()
-    cells = text[1].split(",")
-    cells[2] = "-150.0"  # q2 limits [-145, 0]
-    text[1] = ",".join(cells)
-    first = cells[0]
-    text = [t if t.split(",")[0] != first else ",".join(t.split(",")[:2] + ["-150.0"] + t.split(",")[3:])
-            for t in text]
-    path = _file(tmp_path, "\n".join(text) + "\n")
-    with pytest.warns(MeasurementWarning, match=rf"^{path}:2: config '{first}' has q2 = -150 outside its "
-                                                rf"limits \[-145, 0\]"):
+    m, _ = simulate_measurements(kr270, np.random.default_rng(0), n_configs=4)
+    q = m.q.copy()
+    q[0, 1] = -150.0  # q2 limits [-145, 0]
+    path = _file(tmp_path, measurements_to_csv(type(m)(m.config_ids, q, m.station_ids, m.config, m.point,
+                                                       m.station, m.xyz)))
+    with pytest.warns(MeasurementWarning, match=rf"^{path}:2: config '{m.config_ids[0]}' has q2 = -150 outside "
+                                                rf"its limits \[-145, 0\]"):
         read_measurements(path, kr270)
 
 
