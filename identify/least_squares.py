@@ -28,8 +28,8 @@ import numpy as np
 
 from model.errors import SolverError, UserError
 
-__all__ = ["LeastSquaresStep", "SolveReport", "NormalEquations", "build_step", "solve_step", "solve_joint", "solve_two_step",
-           "check_qp_solver"]
+__all__ = ["LeastSquaresStep", "SolveReport", "NormalEquations", "build_step", "solve_step", "solve_joint",
+           "solve_two_step", "check_qp_solver"]
 
 
 @dataclass(eq=False)
@@ -92,7 +92,10 @@ def check_qp_solver(name):
 
 @dataclass(eq=False)
 class NormalEquations:
-    r"""Normal equations of the whitened linearisation: :math:`N = H^T H`, :math:`g = H^T r`, cost :math:`|r|^2`."""
+    r"""Normal equations of the whitened linearisation.
+
+    :math:`N = H^T H`, :math:`g = H^T r`, cost :math:`|r|^2` (whitened sum of squares).
+    """
 
     N: np.ndarray
     g: np.ndarray

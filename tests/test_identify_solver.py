@@ -209,3 +209,20 @@ def test_bad_arguments_are_user_errors(two_station_data, kr270):
         identify(kr270, m, bounds={"px1": (1.0, -1.0)})
     with pytest.raises(UserError, match=r"radial std A > 0"):
         identify(kr270, m, tracker_noise=(0.0, 0.01, 1.0))
+
+
+@pytest.mark.parametrize("angle_deg", [30.0, 90.0])
+def test_levenberg_marquardt_reaches_the_optimum_from_a_station_far_off(kr270, angle_deg):
+    """Start the iteration with the station turned by up to 90 deg and 0.5 m off: the same optimum."""
+    from identify.least_squares import solve_joint
+    from model.rotations import rotation_from_vector
+
+    m, _ = simulate_measurements(kr270, np.random.default_rng(60), n_configs=20)
+    ref = identify(kr270, m)
+    st = ref.state
+    start = st.replace(station_rotations=rotation_from_vector(np.radians([angle_deg, 0, 0])) @ st.station_rotations,
+                       station_translations=st.station_translations + 300.0, deviations=np.zeros(18))
+    est, report, _, _ = solve_joint(ref.problem, start)
+    assert report.converged
+    assert report.cost == pytest.approx(ref.cost, rel=1e-9)
+    np.testing.assert_allclose(ref.problem.difference(est, ref.state) / ref.std, 0.0, atol=1e-4)
