@@ -37,6 +37,8 @@ def _check_output_directory(path, what):
     directory = Path(path).parent
     if str(directory) and not directory.is_dir():
         raise UserError(f"{what} {path}: directory {directory} does not exist")
+    if what == "-o" and Path(path).is_dir():
+        raise UserError(f"{what} {path}: is a directory; give the name of the report file to write")
 
 
 def run(args):

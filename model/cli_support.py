@@ -1,5 +1,6 @@
 """Shared command-line plumbing: one-line errors with exit status 2, whole-file writes."""
 
+import math
 import os
 import sys
 import tempfile
@@ -32,16 +33,23 @@ def write_text_atomic(path, text):
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise UserError(f"{path}: directory {directory} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=directory)
+    if path.is_dir():
+        raise UserError(f"{path}: is a directory; give the name of the file to write")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=directory)
+    except OSError as e:
+        raise UserError(f"{path}: cannot write ({e.strerror or e})") from None
     try:
         with os.fdopen(fd, "w", newline="") as f:
             f.write(text)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(e, OSError):
+            raise UserError(f"{path}: cannot write ({e.strerror or e})") from None
         raise
 
 
@@ -56,6 +64,8 @@ def parse_joint_values(text, n_joints=None, what="--test-pose"):
         values = tuple(float(v) for v in text.split(","))
     except ValueError:
         raise UserError(f"{what} {text!r}: expected comma-separated joint values in deg") from None
+    if not all(math.isfinite(v) for v in values):
+        raise UserError(f"{what} {text!r}: joint values must be finite numbers in deg")
     if n_joints is not None and len(values) != n_joints:
         raise UserError(f"{what} {text!r}: expected {n_joints} joint values, got {len(values)}")
     return values
