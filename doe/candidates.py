@@ -1,0 +1,144 @@
+r"""Candidate poses for design: quasi-random within the joint limits, inside the work cell.
+
+.. math::
+    q = q^{\min} + u \odot (q^{\max} - q^{\min}), \quad u \in [0, 1)^{n}\ \text{(scrambled Sobol)},
+    \qquad p^{\min} \le p_j(q) \le p^{\max}\ \ \forall j
+
+(the paper's Tables 4 and 5: every reference point in the work-cell box).
+Or the user's own candidates from a CSV file with columns ``q1..qN``.
+"""
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+from model.errors import DataFileError, UserError
+
+__all__ = ["generate_candidates", "read_candidates", "feasible"]
+
+
+def feasible(robot, q):
+    """Within the joint limits and every reference point in the work-cell box: bool array (K,).
+
+    q : array, shape (K, n_joints), [deg or mm]
+    """
+    q = robot.check_joints(q)
+    return robot.within_limits(q) & robot.within_workcell(q)
+
+
+def generate_candidates(robot, K, seed=0, *, method="sobol", max_draws=None):
+    """K feasible quasi-random candidate poses.
+
+    Scrambled Sobol (or Halton) points in the box of joint limits, kept when
+    every reference point lies in the work cell; drawn in rounds (oversampling
+    by the feasible fraction seen so far) until K are feasible.
+
+    Parameters
+    ----------
+    robot : model.Robot
+    K : int
+        Number of candidates wanted (>= 1).
+    seed : int
+        Seed of the scrambling.
+    method : {"sobol", "halton"}
+    max_draws : int, optional
+        Give up after this many draws (default ``max(100 K, 10**6)``).
+
+    Returns
+    -------
+    array, shape (K, n_joints), [deg or mm]
+    """
+    from scipy.stats import qmc
+
+    K = int(K)
+    if K < 1:
+        raise UserError(f"--candidates {K}: expected a positive number of candidate poses")
+    lim = robot.joint_limits
+    n = robot.n_joints
+    if method not in ("sobol", "halton"):
+        raise ValueError(f"method {method!r}: expected 'sobol' or 'halton'")
+    Engine = qmc.Sobol if method == "sobol" else qmc.Halton
+    try:
+        engine = Engine(n, scramble=True, rng=np.random.default_rng(seed))
+    except TypeError:                      # scipy < 1.15 names it seed
+        engine = Engine(n, scramble=True, seed=np.random.default_rng(seed))
+    max_draws = max_draws or max(100 * K, 10 ** 6)
+    kept, n_kept, drawn, fraction = [], 0, 0, 1.0
+    while n_kept < K:
+        if drawn >= max_draws:
+            raise UserError(f"robot {robot.name}: only {n_kept} of {drawn} quasi-random poses put every "
+                            f"reference point inside the work-cell box; check the box and the joint limits")
+        want = (K - n_kept) / max(fraction, 1e-3) * 1.1 + 16
+        # Sobol points keep their balance in powers of two.
+        m = int(2 ** math.ceil(math.log2(want))) if method == "sobol" else int(want)
+        u = engine.random(m)
+        q = lim[:, 0] + u * (lim[:, 1] - lim[:, 0])
+        ok = robot.within_workcell(q)
+        drawn += m
+        kept.append(q[ok])
+        n_kept += int(ok.sum())
+        fraction = max(n_kept / drawn, 1.0 / drawn)
+    return np.concatenate(kept)[:K]
+
+
+def read_candidates(path, robot):
+    """Candidate poses from a CSV file with a header naming ``q1..qN`` (other columns ignored).
+
+    ``#`` lines are comments. Every row must be finite, within the joint limits
+    and keep every reference point inside the work-cell box; a row that is not
+    is an error naming its line.
+
+    Returns
+    -------
+    array, shape (K, n_joints), [deg or mm]
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataFileError(path, "no such candidates file")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise DataFileError(path, f"cannot be read ({e})") from e
+    rows = [(i, r) for i, r in enumerate(csv.reader(text.splitlines()), 1)
+            if r and not r[0].lstrip().startswith("#")]
+    n = robot.n_joints
+    wanted = [f"q{k}" for k in range(1, n + 1)]
+    if not rows:
+        raise DataFileError(path, f"empty candidates file; expected a header with {','.join(wanted)}")
+    line, header = rows[0]
+    header = [h.strip() for h in header]
+    missing = [c for c in wanted if c not in header]
+    if missing:
+        raise DataFileError(path, f"header lacks column(s) {','.join(missing)}: robot {robot.name} has "
+                                  f"{n} joints, expected columns {','.join(wanted)}", line)
+    extra_q = [h for h in header if h.startswith("q") and h[1:].isdigit() and h not in wanted]
+    if extra_q:
+        raise DataFileError(path, f"column(s) {','.join(extra_q)}: robot {robot.name} has only {n} joints",
+                            line)
+    cols = [header.index(c) for c in wanted]
+    q = np.empty((len(rows) - 1, n))
+    lines = []
+    for k, (line, r) in enumerate(rows[1:]):
+        if len(r) != len(header):
+            raise DataFileError(path, f"expected {len(header)} cells, got {len(r)}", line)
+        try:
+            values = [float(r[c]) for c in cols]
+        except ValueError:
+            raise DataFileError(path, "joint values must be numbers in deg", line) from None
+        if not all(math.isfinite(v) for v in values):
+            raise DataFileError(path, "joint values must be finite", line)
+        q[k] = values
+        lines.append(line)
+    if q.shape[0] == 0:
+        raise DataFileError(path, "no candidate pose")
+    lim = robot.joint_limits
+    for k in np.flatnonzero(~robot.within_limits(q)):
+        j = int(np.flatnonzero((q[k] < lim[:, 0] - 1e-9) | (q[k] > lim[:, 1] + 1e-9))[0])
+        raise DataFileError(path, f"q{j + 1} = {q[k, j]:g} is outside the joint limits "
+                                  f"[{lim[j, 0]:g}, {lim[j, 1]:g}]", lines[k])
+    for k in np.flatnonzero(~robot.within_workcell(q)):
+        raise DataFileError(path, "a reference point of this pose lies outside the work-cell box "
+                                  "of the robot file", lines[k])
+    return q

@@ -1,0 +1,128 @@
+"""``python -m doe design``: choose the measurement poses (SPEC, Commands; ``design.json``)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from model.cli_support import parse_joint_values, parse_names, write_text_atomic
+from model.errors import UserError
+
+__all__ = ["run", "summary_lines"]
+
+
+def _fmt_q(q):
+    return ",".join(f"{v:g}" for v in np.round(q, 4))
+
+
+def summary_lines(result):
+    """Human summary of a :class:`~doe.result.DesignResult` (the stdout of the command)."""
+    space = result.context
+    u = space.unknowns
+    groups = [f"{u.n_parameters} robot parameters"]
+    if u.station_ids:
+        groups.append(f"station {','.join(u.station_ids)}")
+    if u.point_indices:
+        groups.append(f"{len(u.point_indices)} tool points")
+    rd = result.relaxation
+    tp = "; ".join(_fmt_q(q) for q in result.test_poses)
+    lines = [
+        f"robot {space.robot.name}: {len(result.unknowns)} unknowns ({', '.join(groups)}); "
+        f"test pose(s) {tp} deg; sigma {result.sigma:g} mm",
+        f"candidates: {result.candidates} poses within the joint limits and the work cell",
+        f"relaxed design ({result.criterion}): certified efficiency {result.efficiency:.6f} "
+        f"({rd.status}, {rd.solver}, {rd.rounds} conic round(s), support {rd.support.size}, "
+        f"{rd.time_s:.2f} s)",
+        f"bound: rho0 {result.bound:.6g} mm for N = {result.measurements} (relaxed test-pose design over "
+        f"the candidates, efficiency {result.bound_efficiency:.6f}; refined poses may go below it)",
+    ]
+    k = result.plan.repeats
+    rep = f"repeats {','.join(str(int(r)) for r in k)}"
+    rel = 100.0 * (result.rho0 / result.bound - 1.0)
+    refine = (f"refined in joint space from {result.unrefined_rho0:.6g} mm" if result.refined
+              else "refinement found no feasible improvement")
+    lines += [
+        f"plan: {result.measurements} measurements on {result.poses} distinct poses ({rep})",
+        f"rho0 = {result.rho0:.6g} mm ({rel:+.2f}% against the bound; {refine})",
+        f"comparison: random plans {result.random_rho0:.6g} mm (median of 100), "
+        f"D-optimal plan {result.d_optimal_rho0:.6g} mm",
+        "plan criteria: " + ", ".join(f"{k} {v:.6g}" for k, v in result.plan_criteria.items()),
+    ]
+    for m in result.messages:
+        lines.append(f"note: {m}")
+    return lines
+
+
+def tradeoff_lines(rows, N):
+    lines = [f"trade-off for N = {N} (rho0 against the number of distinct poses m):",
+             f"{'m':>5}  {'k x m':>12}  {'repeats':<24} {'rho0 [mm]':>12}"]
+    for row in rows:
+        m = row["poses"]
+        reps = row["repeats"]
+        k = N / m
+        km = f"{N // m} x {m}" if N % m == 0 else f"{k:.2f} x {m}"
+        lines.append(f"{m:>5}  {km:>12}  {','.join(map(str, reps)):<24} {row['rho0']:>12.6g}")
+    return lines
+
+
+def run(args):
+    from model import load_robot
+    from model.unknowns import parse_known
+
+    from .candidates import read_candidates
+    from .optimal_design import design, smallest_measurements, tradeoff
+    from .plan import plan_to_csv
+    from .result import design_document
+
+    robot = load_robot(args.robot)
+    test_poses = None
+    if args.test_pose:
+        test_poses = np.array([parse_joint_values(t, robot.n_joints) for t in args.test_pose])
+    known = None if args.known is None else parse_known(args.known)
+    fix = parse_names(args.fix)
+    for name in fix:
+        robot.parameter_index(name)
+    if args.candidates_file:
+        candidates = read_candidates(args.candidates_file, robot)
+    else:
+        if args.candidates < 1:
+            raise UserError(f"--candidates {args.candidates}: expected a positive number of poses")
+        candidates = int(args.candidates)
+    if args.target_rho0 is not None and not (np.isfinite(args.target_rho0) and args.target_rho0 > 0):
+        raise UserError(f"--target-rho0 {args.target_rho0}: expected a positive rho0 in mm")
+    out_plan, out_report = Path(args.output), Path(args.report)
+    if out_plan.resolve() == out_report.resolve():
+        raise UserError(f"-o and --report both name {out_plan}: give two different files")
+    for path in (out_plan, out_report):
+        directory = path.parent if str(path.parent) else Path(".")
+        if not directory.is_dir():
+            raise UserError(f"{path}: directory {directory} does not exist")
+
+    result = design(robot, test_poses=test_poses, measurements=args.measurements, poses=args.poses,
+                    sigma=args.sigma, candidates=candidates, seed=args.seed, known=known, fix=fix,
+                    criterion=args.criterion)
+    doc = design_document(result)
+    for line in summary_lines(result):
+        print(line)
+    if args.tradeoff:
+        rows = tradeoff(result)
+        for line in tradeoff_lines(rows, result.measurements):
+            print(line)
+        doc["tradeoff"] = [{"poses": r["poses"], "repeats": r["repeats"], "rho0": r["rho0"]} for r in rows]
+    if args.target_rho0 is not None:
+        target = smallest_measurements(result, args.target_rho0, poses=args.poses)
+        print(f"target rho0 {args.target_rho0:g} mm: reached with N = {target['measurements']} "
+              f"measurements on {target['poses']} poses (rho0 = {target['rho0']:.6g} mm)")
+        doc["target"] = {"rho0": target["target"], "measurements": target["measurements"],
+                         "poses": target["poses"], "achieved_rho0": target["rho0"]}
+    plan_text = plan_to_csv(result.plan)
+    report_text = json.dumps(doc, indent=2) + "\n"
+    write_text_atomic(out_plan, plan_text)
+    try:
+        write_text_atomic(out_report, report_text)
+    except BaseException:
+        # Whole or not at all: do not leave a plan without its report.
+        out_plan.unlink(missing_ok=True)
+        raise
+    print(f"wrote {out_plan} and {out_report} ({result.time_s:.1f} s)")
+    return 0

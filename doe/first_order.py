@@ -1,0 +1,97 @@
+r"""First-order design on many candidates: the multiplicative algorithm.
+
+.. math::
+    w_i \leftarrow w_i\, \frac{d_i(w)^\lambda}{\sum_j w_j d_j(w)^\lambda}
+
+with :math:`d_i` the criterion's sensitivities (equivalence theorem) and
+:math:`\lambda = 1/2` for L- (test-pose, A) optimality, 1 for D. Each
+iteration costs one information matrix and one product of the stacked rows
+with a small matrix, so it runs on 10^5 candidates; it is used to rank the
+candidates (which ones can carry weight) before the conic solve, and as the
+fallback design when the conic solver fails.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .criteria import information
+
+__all__ = ["FirstOrderDesign", "multiplicative_design"]
+
+
+@dataclass
+class FirstOrderDesign:
+    """Outcome of :func:`multiplicative_design`.
+
+    weights : array, shape (K,), on the simplex
+    sensitivities : array, shape (K,), :math:`d_i` at the final weights
+    value : float, criterion value at the final weights
+    efficiency : float, certified lower bound (equivalence theorem) on the candidates given
+    iterations : int
+    """
+
+    weights: np.ndarray
+    sensitivities: np.ndarray
+    value: float
+    efficiency: float
+    iterations: int
+
+
+def multiplicative_design(F, criterion, *, weights=None, iterations=100, target_efficiency=0.999,
+                          drop_below=1e-6, check_every=10):
+    r"""Multiplicative algorithm for the criterion on candidates F.
+
+    Parameters
+    ----------
+    F : array, shape (K, rows, n)
+        Measurement rows of each candidate (column-scaled).
+    criterion : doe.criteria.Criterion
+    weights : array, shape (K,), optional
+        Starting design (default uniform).
+    iterations : int
+        Maximum number of iterations.
+    target_efficiency : float
+        Stop early when the certified efficiency reaches it.
+    drop_below : float
+        Weights below ``drop_below`` times the largest are set to zero (the
+        multiplicative update keeps zeros, so they are not computed again).
+    check_every : int
+        Iterations between efficiency checks.
+
+    Returns
+    -------
+    FirstOrderDesign
+    """
+    F = np.asarray(F, dtype=float)
+    K = F.shape[0]
+    w = np.full(K, 1.0 / K) if weights is None else np.asarray(weights, dtype=float).copy()
+    w /= w.sum()
+    lam = criterion.exponent
+    active = np.flatnonzero(w > 0)
+    Fa = F if active.size == K else F[active]
+    wa = w[active]
+    it = 0
+    for it in range(1, iterations + 1):
+        M = information(Fa, wa)
+        if it % check_every == 0:
+            d_all = criterion.sensitivities(M, F)
+            if np.all(np.isfinite(d_all)) and criterion.reference(M) / np.max(d_all) >= target_efficiency:
+                break
+        d = criterion.sensitivities(M, Fa)
+        if not np.all(np.isfinite(d)):
+            raise np.linalg.LinAlgError("singular information matrix in the multiplicative algorithm")
+        wa = wa * np.maximum(d / float(criterion.reference(M)), 0.0) ** lam
+        keep = wa >= drop_below * wa.max()
+        wa = wa / wa[keep].sum()
+        if np.count_nonzero(keep) < 0.8 * keep.size:
+            # Compact the working arrays once enough candidates have dropped out.
+            active, Fa, wa = active[keep], Fa[keep], wa[keep]
+        else:
+            wa[~keep] = 0.0
+    w = np.zeros(K)
+    w[active] = wa
+    M = information(F, w)
+    d = criterion.sensitivities(M, F)
+    eff = float(criterion.efficiency(M, F)) if np.all(np.isfinite(d)) else 0.0
+    return FirstOrderDesign(w, d, float(criterion.value(M)), eff, it)

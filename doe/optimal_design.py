@@ -1,0 +1,423 @@
+r"""Design of calibration experiments (the paper's Sections 6 and 7.2) as one function.
+
+.. math::
+    \min_{q_1..q_m,\ r_1..r_m} \rho_0^2 = \frac{\sigma^2}{n_0} \sum_{q_0}
+    \mathrm{trace}\Big(J_0 \Big(\sum_i r_i F_i^T F_i\Big)^{-1} J_0^T\Big),
+    \qquad \sum_i r_i = N
+
+Stages: candidates (quasi-random, feasible) -> relaxed design over them
+(certified by the equivalence theorem) -> exact design by efficient rounding
+and exchange (m free, or m distinct poses with repeats differing by at most
+one) -> continuous refinement of the poses in joint space -> comparison with
+random plans and the D-optimal plan.
+"""
+
+import math
+import time
+
+import numpy as np
+
+from model.errors import IdentifiabilityError, UserError
+from model.unknowns import Unknowns
+
+from .candidates import feasible, generate_candidates
+from .criteria import CRITERIA, condition_number, information, make_criterion
+from .information import measurement_rows, plan_rho0, test_pose_rows
+from .plan import Plan
+from .refinement import refine_poses
+from .relaxation import column_scale, solve_relaxation
+from .result import DesignResult
+from .rounding import exact_design
+
+__all__ = ["design", "DesignSpace", "minimum_poses", "tradeoff", "smallest_measurements",
+           "tradeoff_poses"]
+
+
+def _rigid_dof(tool_points):
+    """Rigid-body degrees of freedom the points sense: 3 (one point), 5 (collinear), 6."""
+    u = np.asarray(tool_points, dtype=float)
+    if u.shape[0] < 2:
+        return 3
+    s = np.linalg.svd(u - u.mean(axis=0), compute_uv=False)
+    return 6 if s.size > 1 and s[1] > 1e-9 * max(s[0], 1.0) else 5
+
+
+def minimum_poses(robot, unknowns):
+    r"""Fewest distinct poses that can make M regular, and why.
+
+    Each pose adds at most the tool's rigid-body degrees of freedom (6 for three
+    points) to rank(M); with the tool points unknown, the tool's shape
+    (3 n_points - 6 for three points or more) is seen once for all poses:
+
+    .. math:: m \ge \lceil (n_x - s) / d \rceil
+
+    Returns
+    -------
+    m_min : int
+    reason : str
+    """
+    d = _rigid_dof(robot.tool_points)
+    shared = 3 * robot.n_points - d if unknowns.point_indices else 0
+    m_min = max(1, math.ceil((unknowns.size - shared) / d))
+    reason = (f"each pose adds at most {d} to the rank of the information matrix (a rigid-body motion "
+              f"of the tool)")
+    if shared:
+        reason += f" and the {robot.n_points}-point tool's shape adds {shared} once"
+    reason += f", so the {unknowns.size} unknowns need at least {m_min} distinct pose(s)"
+    return m_min, reason
+
+
+def _rows_scaled(robot, q, unknowns, scale=None, chunk=16384):
+    """Measurement rows of many configurations, computed in blocks: (K, rows, n_x), optionally scaled."""
+    q = robot.check_joints(q)
+    K = q.shape[0]
+    first = measurement_rows(robot, q[:min(chunk, K)], unknowns)
+    out = np.empty((K,) + first.shape[1:])
+    out[:first.shape[0]] = first
+    for start in range(chunk, K, chunk):
+        out[start:start + chunk] = measurement_rows(robot, q[start:start + chunk], unknowns)
+    if scale is not None:
+        out *= scale
+    return out
+
+
+class DesignSpace:
+    """The built design problem: candidates, scaled rows, criteria and their relaxations.
+
+    Parameters
+    ----------
+    robot : model.Robot
+    unknowns : model.unknowns.Unknowns
+    candidates : array, shape (K, n_joints), [deg or mm]
+        Feasible candidate poses.
+    test_poses : array, shape (n_test_poses, n_joints), [deg or mm]
+    sigma : float
+        Measurement noise std [mm].
+    pool_size : int
+        Candidates (largest sensitivities at the relaxed optimum) offered to the exchange step,
+        besides the relaxed working set.
+    spread_size : int
+        Candidates drawn at random (``seed``) and offered to the exchange step as well.
+    seed : int
+    """
+
+    def __init__(self, robot, unknowns, candidates, test_poses, sigma, *, pool_size=300, spread_size=200,
+                 seed=0):
+        self.robot = robot
+        self.unknowns = unknowns
+        self.q = robot.check_joints(candidates)
+        self.test_poses = robot.check_joints(test_poses)
+        self.sigma = float(sigma)
+        self.pool_size = pool_size
+        self.spread_size = spread_size
+        self.seed = seed
+        self._pools = {}
+        F = _rows_scaled(robot, self.q, unknowns)
+        self.scale = column_scale(F)
+        F *= self.scale
+        self.F = F
+        self.J0 = test_pose_rows(robot, self.test_poses, unknowns)
+        self._criteria = {}
+        self._relaxed = {}
+        self.messages = []
+
+    @property
+    def K(self):
+        return self.q.shape[0]
+
+    def criterion(self, name):
+        if name not in self._criteria:
+            self._criteria[name] = make_criterion(name, n_parameters=self.unknowns.n_parameters,
+                                                  scale=self.scale, J0=self.J0,
+                                                  n_test_poses=self.test_poses.shape[0])
+        return self._criteria[name]
+
+    def relaxed(self, name):
+        """The certified relaxed design of criterion ``name`` (cached)."""
+        if name not in self._relaxed:
+            rd = solve_relaxation(self.F, self.criterion(name))
+            self.messages += [f"{name} relaxation: {m}" for m in rd.messages]
+            self._relaxed[name] = rd
+        return self._relaxed[name]
+
+    def relaxed_rho0(self, N):
+        """rho0 [mm] of the relaxed test-pose design for N measurements, and its certificate."""
+        rd = self.relaxed("test-pose")
+        return self.sigma * math.sqrt(rd.value / N), rd.efficiency
+
+    def _pool(self, name):
+        """Candidates offered to the exchange: the relaxed working set and support, the largest
+        sensitivities, and a spread sample (the relaxed optimum may sit on extreme poses that
+        an exact design of few measurements cannot use alone)."""
+        if name not in self._pools:
+            rd = self.relaxed(name)
+            crit = self.criterion(name)
+            d = crit.sensitivities(information(self.F, rd.weights), self.F)
+            top = np.argsort(-d)[:self.pool_size]
+            rng = np.random.default_rng(self.seed)
+            spread = rng.choice(self.K, size=min(self.K, self.spread_size), replace=False)
+            self._pools[name] = np.union1d(np.union1d(rd.working_set, rd.support),
+                                           np.union1d(top, spread))
+        return self._pools[name]
+
+    def exact(self, name, N, poses=None):
+        """Exact design on the candidates (rounding + exchange): doe.rounding.ExactDesign."""
+        pool = self._pool(name)
+        rd = self.relaxed(name)
+        return exact_design(self.F[pool], pool, rd.weights[pool], self.criterion(name), N, poses=poses)
+
+    def rho0(self, q, repeats):
+        """rho0 [mm] of poses q (m, n_joints) with repeats (m,)."""
+        return plan_rho0(self.robot, q, repeats, self.unknowns, self.test_poses, self.sigma)
+
+    def plan(self, name, N, poses=None, refine=True):
+        """Exact plan of criterion ``name``, refined; returns (Plan, unrefined rho0, refined flag)."""
+        ex = self.exact(name, N, poses)
+        q = self.q[ex.indices]
+        unrefined = self.rho0(q, ex.repeats)
+        refined = False
+        if refine:
+            rp = refine_poses(self.robot, self.unknowns, q, ex.repeats, self.criterion(name), self.scale)
+            if rp.accepted:
+                q, refined = rp.q, True
+        return Plan(q + 0.0, ex.repeats.astype(int)), unrefined, refined   # + 0.0: no -0 in files
+
+    def random_rho0(self, N, n_plans=100, seed=0):
+        """Median rho0 [mm] of ``n_plans`` plans of N candidates drawn uniformly."""
+        rng = np.random.default_rng(seed)
+        replace = self.K < N
+        idx = np.stack([rng.choice(self.K, size=N, replace=replace) for _ in range(n_plans)])
+        F = self.F[idx]                                            # (plans, N, rows, n)
+        M = np.einsum("pira,pirb->pab", F, F)
+        phi = self.criterion("test-pose").value(M)
+        return float(np.median(self.sigma * np.sqrt(phi)))
+
+    def plan_criteria(self, plan):
+        """D, A, E (SPEC units, per sigma^2 = 1) and condition number of a plan."""
+        F = _rows_scaled(self.robot, plan.q, self.unknowns, self.scale)
+        M = np.einsum("i,ira,irb->ab", plan.repeats.astype(float), F, F)
+        return {"D": float(self.criterion("D").spec_value(M)),
+                "A": float(self.criterion("A").value(M)),
+                "E": float(self.criterion("E").value(M)),
+                "condition": condition_number(M)}
+
+
+def _check_design_inputs(robot, measurements, poses, sigma, criterion):
+    if criterion not in CRITERIA:
+        raise UserError(f"--criterion {criterion!r}: expected one of {', '.join(CRITERIA)}")
+    if int(measurements) != measurements or measurements < 1:
+        raise UserError(f"--measurements {measurements}: expected a positive integer N")
+    if poses is not None:
+        if int(poses) != poses or poses < 1:
+            raise UserError(f"--poses {poses}: expected a positive integer M")
+        if poses > measurements:
+            raise UserError(f"--poses {poses} exceeds --measurements {measurements}: "
+                            "M distinct poses need at least M measurements")
+    if not (np.isfinite(sigma) and sigma > 0):
+        raise UserError(f"--sigma {sigma}: expected a positive noise std in mm")
+
+
+def _test_poses(robot, test_poses):
+    if test_poses is None:
+        if robot.test_pose is None:
+            raise UserError(f"robot {robot.name} has no test pose: give --test-pose=Q (deg)")
+        return robot.test_pose[None, :]
+    tp = np.atleast_2d(np.asarray(test_poses, dtype=float))
+    if tp.shape[1] != robot.n_joints or tp.shape[0] < 1:
+        raise UserError(f"--test-pose: expected {robot.n_joints} joint values per test pose, "
+                        f"got shape {tp.shape}")
+    if not np.all(np.isfinite(tp)):
+        raise UserError("--test-pose: joint values must be finite")
+    return tp
+
+
+def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01,
+                       candidates=10000, seed=0, known=None, fix=(), criterion="test-pose"):
+    """Validate the inputs and build the :class:`DesignSpace` (see :func:`design`)."""
+    from model.identifiability import check_identifiability
+    from model.robot_file import load_robot
+
+    if isinstance(robot, str):
+        robot = load_robot(robot)
+    _check_design_inputs(robot, measurements, poses, sigma, criterion)
+    tp = _test_poses(robot, test_poses)
+    unknowns = Unknowns.build(robot, known=known, fix=fix)
+    if unknowns.n_parameters == 0:
+        raise UserError("every robot parameter is fixed: nothing to calibrate")
+    report = check_identifiability(robot, unknowns=unknowns)
+    if not report.full_rank:
+        raise IdentifiabilityError(f"no plan can identify the unknowns of robot {robot.name}: "
+                                   f"{report.summary()}; fix or declare known some of them "
+                                   "(--fix, --known)", [n for c in report.dependent for n, _ in c])
+    m_min, reason = minimum_poses(robot, unknowns)
+    if poses is not None and poses < m_min:
+        raise UserError(f"--poses {poses} is too few: {reason}")
+    if measurements < m_min:
+        raise UserError(f"--measurements {measurements} is too few: {reason}")
+    if isinstance(candidates, (int, np.integer)):
+        q = generate_candidates(robot, int(candidates), seed)
+    else:
+        q = robot.check_joints(candidates)
+        bad = np.flatnonzero(~feasible(robot, q))
+        if bad.size:
+            raise UserError(f"candidate {bad[0] + 1} is outside the joint limits or puts a reference "
+                            "point outside the work-cell box")
+    if poses is not None and poses > q.shape[0]:
+        raise UserError(f"--poses {poses} exceeds the {q.shape[0]} candidate poses")
+    space = DesignSpace(robot, unknowns, q, tp, sigma, seed=seed)
+    space.m_min, space.m_reason = m_min, reason
+    return space
+
+
+def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, candidates=10000,
+           seed=0, known=None, fix=(), criterion="test-pose", refine=True, random_plans=100):
+    r"""Design a calibration plan: the poses that minimise rho0 (or D, A, E) for N measurements.
+
+    .. math::
+        \rho_0 = \sigma \sqrt{\tfrac{1}{n_0}\textstyle\sum_{q_0}
+        \mathrm{trace}(J_0 M^{-1} J_0^T)}, \qquad M = \sum_i r_i F_i^T F_i
+
+    Parameters
+    ----------
+    robot : model.Robot or str
+        Robot or built-in name / robot file.
+    test_poses : array, shape (n_test_poses, n_joints), [deg or mm], optional
+        Default the robot file's test pose.
+    measurements : int
+        N, the number of measurements.
+    poses : int, optional
+        m distinct poses (repeats differing by at most one); default free.
+    sigma : float
+        Measurement noise std [mm].
+    candidates : int or array, shape (K, n_joints), [deg or mm]
+        Number of quasi-random candidates, or the candidates themselves (feasible).
+    seed : int
+        Seed of the candidates and of the random plans.
+    known : sequence of {"base", "tool"}, optional
+        Default the robot file's ``known``.
+    fix : sequence of str
+        Robot parameters held at nominal.
+    criterion : {"test-pose", "D", "A", "E"}
+    refine : bool
+        Refine the chosen poses continuously in joint space.
+    random_plans : int
+        Random plans behind ``random_rho0``.
+
+    Returns
+    -------
+    DesignResult
+    """
+    t0 = time.perf_counter()
+    space = build_design_space(robot, test_poses=test_poses, measurements=measurements, poses=poses,
+                               sigma=sigma, candidates=candidates, seed=seed, known=known, fix=fix,
+                               criterion=criterion)
+    timings = {"build": time.perf_counter() - t0}
+    N = int(measurements)
+
+    t = time.perf_counter()
+    main = space.relaxed(criterion)
+    bound, bound_eff = space.relaxed_rho0(N)
+    timings["relaxation"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    plan, unrefined, refined = space.plan(criterion, N, poses, refine=refine)
+    rho0 = space.rho0(plan.q, plan.repeats)
+    timings["plan"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    if criterion == "D":
+        d_plan, d_rho0 = plan, rho0
+    else:
+        d_plan, _, _ = space.plan("D", N, poses, refine=refine)
+        d_rho0 = space.rho0(d_plan.q, d_plan.repeats)
+    rand = space.random_rho0(N, random_plans, seed)
+    timings["comparison"] = time.perf_counter() - t
+    if not np.isfinite(rho0):
+        raise IdentifiabilityError(f"the {N}-measurement plan leaves the unknowns unidentifiable; "
+                                   "increase --measurements or --poses")
+    return DesignResult(
+        plan=plan, rho0=rho0, bound=bound, efficiency=main.efficiency, measurements=N,
+        poses=plan.poses, sigma=space.sigma, criterion=criterion, candidates=space.K,
+        time_s=time.perf_counter() - t0, random_rho0=rand, d_optimal_rho0=d_rho0,
+        unknowns=space.unknowns.names, test_poses=space.test_poses, bound_efficiency=bound_eff,
+        unrefined_rho0=unrefined, refined=refined, plan_criteria=space.plan_criteria(plan),
+        d_optimal_plan=d_plan, relaxation=main, timings=timings, messages=list(space.messages),
+        context=space)
+
+
+def tradeoff_poses(N, m_min):
+    """m values worth showing for N measurements: the fewest possible and the divisors of N above it."""
+    values = {m for m in range(m_min, N + 1) if N % m == 0}
+    if m_min <= N:
+        values.add(m_min)
+    return sorted(values)
+
+
+def tradeoff(result, m_values=None, refine=True):
+    """rho0 [mm] against the number of distinct poses m for the result's N (like Table 3).
+
+    Returns
+    -------
+    list of dict with ``poses`` (m), ``repeats`` (list), ``rho0`` [mm], ``bound`` [mm]
+    """
+    space = result.context
+    N = result.measurements
+    if m_values is None:
+        m_values = tradeoff_poses(N, space.m_min)
+    rows = []
+    for m in m_values:
+        plan, _, _ = space.plan(result.criterion, N, m, refine=refine)
+        rows.append({"poses": int(m), "repeats": [int(r) for r in plan.repeats],
+                     "rho0": space.rho0(plan.q, plan.repeats), "bound": result.bound})
+    return rows
+
+
+def smallest_measurements(result, target_rho0, poses=None, refine=True, max_measurements=100000):
+    """Smallest N whose designed plan reaches ``target_rho0`` [mm].
+
+    Starts at the N below which even the relaxed design over the candidates
+    cannot reach the target (:math:`N \\ge \\sigma^2 \\Phi^* / \\rho^2`), then
+    designs plans for growing N.
+
+    Returns
+    -------
+    dict with ``target``, ``measurements`` (N), ``poses``, ``rho0`` [mm]
+    """
+    if not (np.isfinite(target_rho0) and target_rho0 > 0):
+        raise UserError(f"--target-rho0 {target_rho0}: expected a positive rho0 in mm")
+    space = result.context
+    rd = space.relaxed("test-pose")
+    phi_lower = rd.value * rd.efficiency
+    N = max(space.m_min, poses or 1, math.ceil(space.sigma ** 2 * phi_lower / target_rho0 ** 2 - 1e-9))
+    if N > max_measurements:
+        raise UserError(f"--target-rho0 {target_rho0}: needs more than {max_measurements} measurements "
+                        f"(at least {N} from the relaxed design)")
+    cache = {}
+
+    def attempt(n):
+        if n not in cache:
+            plan, _, _ = space.plan(result.criterion, n, poses, refine=refine)
+            cache[n] = (plan, space.rho0(plan.q, plan.repeats))
+        return cache[n]
+
+    failed = N - 1                          # the relaxed bound says N - 1 cannot (up to refinement)
+    while True:
+        plan, rho0 = attempt(N)
+        if rho0 <= target_rho0:
+            break
+        failed = N
+        # Jump by the 1/sqrt(N) scaling, at least one.
+        N = max(N + 1, math.ceil(N * (rho0 / target_rho0) ** 2 * 0.999))
+        if N > max_measurements:
+            raise UserError(f"--target-rho0 {target_rho0}: not reached with {max_measurements} "
+                            "measurements")
+    # The jump may overshoot: bisect between the last failure and the first success.
+    while N - failed > 1:
+        mid = (N + failed) // 2
+        if attempt(mid)[1] <= target_rho0:
+            N = mid
+        else:
+            failed = mid
+    plan, rho0 = attempt(N)
+    return {"target": float(target_rho0), "measurements": int(N), "poses": plan.poses,
+            "rho0": float(rho0), "plan": plan}

@@ -1,0 +1,169 @@
+r"""Continuous refinement of an exact design's poses in joint space.
+
+.. math::
+    \min_{q_1..q_m} \log\Phi\Big(\sum_i r_i F_i(q_i)^T F_i(q_i)\Big)
+    \quad\text{s.t.}\quad q^{\min} \le q_i \le q^{\max},\;
+    p^{\min} \le p_j(q_i) \le p^{\max}
+
+(the paper's gradient stage, Section 7.2), with the repeats :math:`r_i` fixed.
+The gradient is
+
+.. math::
+    \frac{\partial \Phi}{\partial q_{ik}} = 2\, r_i \,\Big\langle F_i\, G,\;
+    \frac{\partial F_i}{\partial q_{ik}} \Big\rangle, \qquad G = \frac{\partial\Phi}{\partial M},
+
+with :math:`\partial F_i/\partial q_{ik}` by central differences of the
+measurement Jacobian, all poses and joints in one vectorized call; the
+work-cell constraints use the analytic joint Jacobian of the points.
+A refined plan is accepted only when it is feasible and better.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .information import measurement_rows
+
+__all__ = ["RefinedPoses", "refine_poses"]
+
+
+@dataclass
+class RefinedPoses:
+    """Outcome of :func:`refine_poses`.
+
+    q : array, shape (m, n_joints), [deg or mm]   the poses kept (refined or the start)
+    value : float                                   criterion value at q
+    start_value : float                             criterion value at the start
+    accepted : bool                                 True when the refined poses replaced the start
+    iterations : int
+    message : str
+    """
+
+    q: np.ndarray
+    value: float
+    start_value: float
+    accepted: bool
+    iterations: int
+    message: str
+
+
+def _log_value(criterion, value):
+    # D is already a logarithm; the others are variances.
+    return value / criterion.p if criterion.name == "D" else np.log(value)
+
+
+def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, max_iterations=150,
+                 ftol=1e-10, box_margin=1e-6, variable_scale=None):
+    """Refine the poses of an exact design under joint-limit and work-cell constraints.
+
+    Parameters
+    ----------
+    robot : model.Robot
+    unknowns : model.unknowns.Unknowns
+    q : array, shape (m, n_joints), [deg or mm]
+        Feasible starting poses.
+    repeats : array of int, shape (m,)
+    criterion : doe.criteria.Criterion
+        In the column-scaled coordinates given by ``scale``.
+    scale : array, shape (n_x,)
+        Column scale of the measurement rows.
+    step : float
+        Central-difference step on the joints [deg or mm].
+    max_iterations : int
+    ftol : float
+        Optimiser tolerance on the (logarithmic) objective.
+    box_margin : float
+        The work-cell box is shrunk by this much [mm] during the optimisation.
+    variable_scale : array, shape (n_joints,), optional
+        The optimiser works on ``q / variable_scale``; default one radian
+        (57.3 deg) for revolute joints and 100 mm for prismatic ones, which
+        keeps the quasi-Newton start well scaled.
+
+    Returns
+    -------
+    RefinedPoses
+    """
+    from scipy.optimize import minimize
+
+    q0 = robot.check_joints(q).copy()
+    r = np.asarray(repeats, dtype=float)
+    m, nj = q0.shape
+    lim = robot.joint_limits
+    box = robot.workcell
+
+    def rows(qq):
+        return measurement_rows(robot, qq, unknowns) * scale
+
+    def information_of(F):
+        return np.einsum("i,ira,irb->ab", r, F, F)
+
+    def value_of(qq):
+        return float(criterion.value(information_of(rows(qq))))
+
+    start_value = value_of(q0)
+    if not np.isfinite(start_value):
+        return RefinedPoses(q0, start_value, start_value, False, 0, "singular start")
+    eye = np.eye(nj) * step
+    if variable_scale is None:
+        variable_scale = [180.0 / np.pi if t == "revolute" else 100.0 for t in robot.joint_types]
+    vs = np.tile(np.asarray(variable_scale, dtype=float), m)
+    best = {"value": start_value, "q": q0}
+
+    def objective(x):
+        qq = (x * vs).reshape(m, nj)
+        F = rows(qq)
+        M = information_of(F)
+        v = float(criterion.value(M))
+        if not np.isfinite(v):
+            return 1e3, np.zeros_like(x)
+        G = criterion.gradient(M)
+        # Central differences of every pose's rows along every joint, in one call.
+        qp = (qq[:, None, :] + eye[None]).reshape(-1, nj)
+        qm = (qq[:, None, :] - eye[None]).reshape(-1, nj)
+        dF = (rows(qp) - rows(qm)).reshape(m, nj, F.shape[1], F.shape[2]) / (2 * step)
+        FG = F @ G                                                # (m, rows, n)
+        grad = 2.0 * r[:, None] * np.einsum("ira,ikra->ik", FG, dF)
+        f = _log_value(criterion, v)
+        df = grad / criterion.p if criterion.name == "D" else grad / v
+        if v < best["value"] and np.all(robot.within_limits(qq)) and np.all(robot.within_workcell(qq)):
+            best["value"], best["q"] = v, qq.copy()
+        return f, df.ravel() * vs
+
+    bounds = list(zip(np.tile(lim[:, 0], m) / vs, np.tile(lim[:, 1], m) / vs))
+    constraints = ()
+    if box is not None:
+        lo, hi = box[0] + box_margin, box[1] - box_margin
+        n_pts = robot.n_points
+
+        def box_values(x):
+            p = robot.positions((x * vs).reshape(m, nj))          # (m, n_pts, 3)
+            return np.concatenate([(p - lo).ravel(), (hi - p).ravel()]) / 1000.0
+
+        def box_jacobian(x):
+            J = robot.joint_jacobian((x * vs).reshape(m, nj))     # (m, n_pts, 3, nj)
+            full = np.zeros((m, n_pts * 3, m, nj))
+            full[np.arange(m), :, np.arange(m), :] = J.reshape(m, n_pts * 3, nj)
+            full = full.reshape(m * n_pts * 3, m * nj) * vs
+            return np.vstack([full, -full]) / 1000.0
+
+        constraints = ({"type": "ineq", "fun": box_values, "jac": box_jacobian},)
+    x0 = q0.ravel() / vs
+    try:
+        if constraints:
+            res = minimize(objective, x0, jac=True, method="SLSQP", bounds=bounds, constraints=constraints,
+                           options={"maxiter": max_iterations, "ftol": ftol})
+        else:
+            res = minimize(objective, x0, jac=True, method="L-BFGS-B", bounds=bounds,
+                           options={"maxiter": max_iterations, "ftol": ftol, "gtol": 1e-9})
+    except (ValueError, np.linalg.LinAlgError) as e:
+        return RefinedPoses(q0, start_value, start_value, False, 0, f"optimiser failed: {e}")
+    # The optimiser's iterates are not monotone: keep the best feasible point it evaluated.
+    q_end = np.clip((res.x * vs).reshape(m, nj), lim[:, 0], lim[:, 1])
+    if np.all(robot.within_limits(q_end)) and np.all(robot.within_workcell(q_end)):
+        v_end = value_of(q_end)
+        if np.isfinite(v_end) and v_end < best["value"]:
+            best["value"], best["q"] = v_end, q_end
+    if best["value"] < start_value:
+        return RefinedPoses(best["q"], best["value"], start_value, True, int(res.nit), str(res.message))
+    return RefinedPoses(q0, start_value, start_value, False, int(res.nit),
+                        f"no feasible improvement ({res.message})")
