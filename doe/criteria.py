@@ -38,7 +38,7 @@ that their values stay those of SPEC units (D up to the constant
 
 import numpy as np
 
-__all__ = ["Criterion", "TestPoseCriterion", "DCriterion", "ECriterion", "make_criterion",
+__all__ = ["Criterion", "LCriterion", "DCriterion", "ECriterion", "make_criterion",
            "information", "batched_cholesky", "condition_number", "CRITERIA"]
 
 CRITERIA = ("test-pose", "D", "A", "E")
@@ -145,7 +145,7 @@ class Criterion:
         return self.value(M)
 
 
-class TestPoseCriterion(Criterion):
+class LCriterion(Criterion):
     r"""L-optimality :math:`\Phi = \mathrm{trace}(C^T M^{-1} C)`.
 
     Parameters
@@ -400,11 +400,11 @@ def make_criterion(name, *, n_parameters, scale, J0=None, n_test_poses=1):
     p = int(n_parameters)
     if name == "test-pose":
         C = scale[:, None] * np.asarray(J0, dtype=float).T / np.sqrt(n_test_poses)
-        return TestPoseCriterion(C, "test-pose")
+        return LCriterion(C, "test-pose")
     if name == "A":
         C = np.zeros((scale.size, p))
         C[np.arange(p), np.arange(p)] = scale[:p]
-        return TestPoseCriterion(C, "A")
+        return LCriterion(C, "A")
     if name == "D":
         return DCriterion(p, log_scale=2.0 * float(np.sum(np.log(scale[:p]))))
     if name == "E":

@@ -97,6 +97,8 @@ def run(args):
         directory = path.parent if str(path.parent) else Path(".")
         if not directory.is_dir():
             raise UserError(f"{path}: directory {directory} does not exist")
+        if path.is_dir():
+            raise UserError(f"{path}: is a directory; give the name of the file to write")
 
     result = design(robot, test_poses=test_poses, measurements=args.measurements, poses=args.poses,
                     sigma=args.sigma, candidates=candidates, seed=args.seed, known=known, fix=fix,

@@ -373,51 +373,53 @@ def tradeoff(result, m_values=None, refine=True):
 
 
 def smallest_measurements(result, target_rho0, poses=None, refine=True, max_measurements=100000):
-    """Smallest N whose designed plan reaches ``target_rho0`` [mm].
+    r"""Smallest N whose designed plan reaches ``target_rho0`` [mm].
 
-    Starts at the N below which even the relaxed design over the candidates
-    cannot reach the target (:math:`N \\ge \\sigma^2 \\Phi^* / \\rho^2`), then
-    designs plans for growing N.
+    rho0 scales as :math:`1/\sqrt{N}`: the first guess is
+    :math:`N_0 = \lceil N \,(\rho_0 / \rho_{target})^2 \rceil` from the result's
+    plan; plans are then designed (same criterion, m, refinement) for N below
+    the guess while they reach the target, or above it (by the same scaling,
+    then bisection) until one does.
 
     Returns
     -------
-    dict with ``target``, ``measurements`` (N), ``poses``, ``rho0`` [mm]
+    dict with ``target``, ``measurements`` (N), ``poses``, ``rho0`` [mm], ``plan``
     """
     if not (np.isfinite(target_rho0) and target_rho0 > 0):
         raise UserError(f"--target-rho0 {target_rho0}: expected a positive rho0 in mm")
     space = result.context
-    rd = space.relaxed("test-pose")
-    phi_lower = rd.value * rd.efficiency
-    N = max(space.m_min, poses or 1, math.ceil(space.sigma ** 2 * phi_lower / target_rho0 ** 2 - 1e-9))
+    smallest = max(space.m_min, poses or 1)
+    guess = math.ceil(result.measurements * (result.rho0 / target_rho0) ** 2 - 1e-9)
+    N = max(smallest, guess)
     if N > max_measurements:
-        raise UserError(f"--target-rho0 {target_rho0}: needs more than {max_measurements} measurements "
-                        f"(at least {N} from the relaxed design)")
+        raise UserError(f"--target-rho0 {target_rho0}: needs about {N} measurements, more than "
+                        f"{max_measurements}")
     cache = {}
 
-    def attempt(n):
+    def rho0_of(n):
         if n not in cache:
             plan, _, _ = space.plan(result.criterion, n, poses, refine=refine)
             cache[n] = (plan, space.rho0(plan.q, plan.repeats))
-        return cache[n]
+        return cache[n][1]
 
-    failed = N - 1                          # the relaxed bound says N - 1 cannot (up to refinement)
-    while True:
-        plan, rho0 = attempt(N)
-        if rho0 <= target_rho0:
-            break
+    if rho0_of(N) <= target_rho0:
+        while N > smallest and rho0_of(N - 1) <= target_rho0:
+            N -= 1
+    else:
         failed = N
-        # Jump by the 1/sqrt(N) scaling, at least one.
-        N = max(N + 1, math.ceil(N * (rho0 / target_rho0) ** 2 * 0.999))
-        if N > max_measurements:
-            raise UserError(f"--target-rho0 {target_rho0}: not reached with {max_measurements} "
-                            "measurements")
-    # The jump may overshoot: bisect between the last failure and the first success.
-    while N - failed > 1:
-        mid = (N + failed) // 2
-        if attempt(mid)[1] <= target_rho0:
-            N = mid
-        else:
-            failed = mid
-    plan, rho0 = attempt(N)
+        while rho0_of(N) > target_rho0:
+            failed = N
+            # Jump by the 1/sqrt(N) scaling, at least one.
+            N = max(N + 1, math.ceil(N * (rho0_of(N) / target_rho0) ** 2 * 0.999))
+            if N > max_measurements:
+                raise UserError(f"--target-rho0 {target_rho0}: not reached with {max_measurements} "
+                                "measurements")
+        while N - failed > 1:                  # the jump may overshoot
+            mid = (N + failed) // 2
+            if rho0_of(mid) <= target_rho0:
+                N = mid
+            else:
+                failed = mid
+    plan, rho0 = cache[N]
     return {"target": float(target_rho0), "measurements": int(N), "poses": plan.poses,
             "rho0": float(rho0), "plan": plan}

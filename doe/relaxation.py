@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .criteria import DCriterion, ECriterion, TestPoseCriterion, information
+from .criteria import DCriterion, ECriterion, LCriterion, information
 from .first_order import multiplicative_design
 
 __all__ = ["RelaxationProblem", "RelaxedDesign", "build_relaxation", "solve_relaxation",
@@ -141,7 +141,7 @@ def build_relaxation(F, criterion, *, candidates=None, formulation=None):
     F = np.asarray(F, dtype=float)
     K, r, n = F.shape
     idx = np.arange(K) if candidates is None else np.asarray(candidates, dtype=int)
-    if isinstance(criterion, TestPoseCriterion):
+    if isinstance(criterion, LCriterion):
         formulation = formulation or "socp"
         C = criterion.C
         k = C.shape[1]
@@ -337,7 +337,7 @@ def solve_relaxation(F, criterion, *, method="conic", target_efficiency=0.999, w
         # The E sensitivities follow one eigen-direction: rank with A on the same scale instead.
         C = np.zeros((n, criterion.p))
         C[np.arange(criterion.p), np.arange(criterion.p)] = criterion.s
-        ranking = TestPoseCriterion(C, "A")
+        ranking = LCriterion(C, "A")
 
     def certify(w):
         t0 = time.perf_counter()
@@ -371,7 +371,7 @@ def solve_relaxation(F, criterion, *, method="conic", target_efficiency=0.999, w
     last_working = np.flatnonzero(best_w > 0)
     if working_size is None:
         # The D and E optima spread over more candidates than the L-optimal one.
-        working_size = max(100, 5 * n) if isinstance(criterion, TestPoseCriterion) else max(150, 8 * n)
+        working_size = max(100, 5 * n) if isinstance(criterion, LCriterion) else max(150, 8 * n)
     working_size = min(K, working_size)
     add_per_round = add_per_round or max(50, 2 * n)
     if method == "conic" or best_eff < target_efficiency:

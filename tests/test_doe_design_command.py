@@ -1,0 +1,112 @@
+"""``python -m doe design``: files, summary, trade-off, target, one-line errors."""
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from doe.__main__ import main
+from doe.information import plan_rho0
+from doe.plan import read_plan
+from model import load_robot
+from model.unknowns import Unknowns
+
+PLANAR = ["design", "--robot", "planar2r", "--test-pose=-45,20", "--measurements", "2",
+          "--sigma", "1", "--candidates", "400"]
+
+
+def outputs(tmp_path):
+    return tmp_path / "plan.csv", tmp_path / "design.json"
+
+
+def run_ok(argv, tmp_path, capsys):
+    plan, report = outputs(tmp_path)
+    status = main(argv + ["-o", str(plan), "--report", str(report)])
+    out = capsys.readouterr()
+    assert status == 0, out.err
+    return plan, report, out.out
+
+
+def test_planar_design_writes_plan_and_report(tmp_path, capsys):
+    plan_path, report_path, out = run_ok(PLANAR, tmp_path, capsys)
+    robot = load_robot("planar2r")
+    plan = read_plan(plan_path, robot)
+    doc = json.loads(report_path.read_text())
+    assert doc["schema_version"] == 1
+    assert doc["measurements"] == plan.measurements == 2 and doc["poses"] == plan.poses
+    assert doc["criterion"] == "test-pose" and doc["sigma"] == 1.0 and doc["candidates"] == 400
+    # eq. (41): rho0 = sqrt((1 + sin 20 deg) / 2); the file's plan has that rho0.
+    assert doc["rho0"] == pytest.approx(np.sqrt((1 + np.sin(np.radians(20))) / 2), rel=1e-3)
+    again = plan_rho0(robot, plan.q, plan.repeats, Unknowns.build(robot), [[-45.0, 20.0]], 1.0)
+    assert doc["rho0"] == pytest.approx(again, rel=1e-5)            # 6 decimals in the CSV
+    assert doc["d_optimal_rho0"] == pytest.approx(1.0, rel=1e-3)
+    assert doc["random_rho0"] > doc["rho0"] and doc["efficiency"] >= 0.999
+    assert "rho0 =" in out and "D-optimal plan" in out and "random plans" in out
+
+
+def test_tradeoff_and_target_on_planar(tmp_path, capsys):
+    _, report, out = run_ok(PLANAR + ["--tradeoff", "--target-rho0", "0.5"], tmp_path, capsys)
+    doc = json.loads(report.read_text())
+    assert [row["poses"] for row in doc["tradeoff"]] == [1, 2]
+    assert "1 x 2" in out and "2 x 1" in out
+    # rho0(N) = sqrt(2 / N) * 0.81915 mm on the closed form, <= 0.5 mm from N = 6.
+    assert doc["target"]["measurements"] == int(np.ceil(2 * (np.sqrt((1 + np.sin(np.radians(20))) / 2)
+                                                            / 0.5) ** 2))
+    assert doc["target"]["achieved_rho0"] <= 0.5
+    assert "reached with N = 6" in out
+
+
+def test_candidates_file_and_fixed_poses(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    q = np.c_[rng.uniform(-180, 180, 60), rng.uniform(-180, 180, 60)]
+    cand = tmp_path / "cand.csv"
+    cand.write_text("q1,q2\n" + "\n".join(f"{a:.6f},{b:.6f}" for a, b in q) + "\n")
+    argv = [a for a in PLANAR if a not in ("--candidates", "400")]
+    argv[argv.index("2")] = "5"
+    plan_path, report, _ = run_ok(argv + ["--candidates-file", str(cand), "--poses", "2"], tmp_path, capsys)
+    plan = read_plan(plan_path, load_robot("planar2r"))
+    doc = json.loads(report.read_text())
+    assert doc["candidates"] == 60 and doc["poses"] == 2 and plan.repeats.tolist() == [3, 2]
+
+
+def run_error(argv, tmp_path, capsys):
+    plan, report = outputs(tmp_path)
+    status = main(argv + ["-o", str(plan), "--report", str(report)])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert len(err.strip().splitlines()) == 1, err
+    assert not plan.exists() and not report.exists()
+    return err
+
+
+@pytest.mark.parametrize("extra, match", [
+    (["--poses", "4"], r"--poses 4 is too few: each pose adds at most 6 to the rank.* 33 unknowns need "
+                       r"at least 5 distinct pose"),
+    (["--measurements", "4"], r"--measurements 4 is too few: .*at least 5 distinct pose"),
+    (["--measurements", "6", "--poses", "7"], "--poses 7 exceeds --measurements 6"),
+    (["--sigma", "-1"], "--sigma -1"),
+    (["--candidates", "0"], "--candidates 0"),
+    (["--test-pose=1,2,3"], "expected 6 joint values"),
+    (["--fix", "px9"], "unknown parameter 'px9'"),
+    (["--known", "tools"], "--known 'tools'"),
+    (["--candidates-file", "/nonexistent/c.csv"], "no such candidates file"),
+    (["--target-rho0", "0"], "--target-rho0 0"),
+])
+def test_kr270_user_errors(tmp_path, capsys, extra, match):
+    err = run_error(["design"] + extra, tmp_path, capsys)
+    assert re.search(match if match.startswith("--") and "too few" in match else re.escape(match), err)
+
+
+def test_unidentifiable_model_is_a_user_error(tmp_path, capsys):
+    # planar2r with base and tool unknown: one point cannot tell them from the link lengths.
+    err = run_error(["design", "--robot", "planar2r", "--known", "none", "--candidates", "50"],
+                    tmp_path, capsys)
+    assert "no plan can identify" in err
+
+
+def test_missing_output_directory(tmp_path, capsys):
+    status = main(PLANAR + ["-o", str(tmp_path / "no" / "plan.csv"), "--report", str(tmp_path / "d.json")])
+    err = capsys.readouterr().err
+    assert status == 2 and "does not exist" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "d.json").exists()

@@ -1,0 +1,99 @@
+"""The KR-270 design with SPEC's defaults (Section 7.2): certified, feasible, better than the rest."""
+
+import numpy as np
+import pytest
+
+import doe
+from doe.information import plan_rho0
+from doe.optimal_design import tradeoff
+from model import load_robot
+from model.unknowns import Unknowns
+
+
+@pytest.fixture(scope="module")
+def kr270():
+    return load_robot("kr270")
+
+
+@pytest.fixture(scope="module")
+def default_design():
+    # SPEC defaults: test pose of the robot file, N = 18, sigma = 0.01 mm, K = 10,000, seed 0.
+    return doe.design("kr270")
+
+
+def test_defaults_are_specs(default_design):
+    r = default_design
+    assert (r.measurements, r.sigma, r.candidates, r.criterion) == (18, 0.01, 10000, "test-pose")
+    assert len(r.unknowns) == 33 and r.plan.measurements == 18 and r.plan.poses == r.poses
+
+
+def test_relaxation_is_certified(default_design):
+    assert default_design.efficiency >= 0.999
+    assert default_design.relaxation.status == "optimal"
+    assert default_design.relaxation.solver.startswith("CLARABEL")
+
+
+def test_plan_within_two_percent_of_its_bound_or_below(default_design):
+    r = default_design
+    assert r.rho0 <= 1.02 * r.bound
+    # The exact plan on the candidates cannot beat the relaxation over them (certified optimum).
+    assert r.unrefined_rho0 >= r.bound * np.sqrt(r.bound_efficiency) * (1 - 1e-9)
+    # Refinement is only accepted when it improves.
+    assert r.rho0 <= r.unrefined_rho0
+
+
+def test_every_pose_within_limits_and_box(default_design, kr270):
+    q = default_design.plan.q
+    assert np.all(kr270.within_limits(q, tolerance=0.0))
+    lo, hi = kr270.workcell
+    p = kr270.positions(q)
+    assert np.all((p >= lo) & (p <= hi))
+
+
+def test_reported_rho0_is_the_plans(default_design, kr270):
+    r = default_design
+    unknowns = Unknowns.build(kr270)
+    assert r.rho0 == pytest.approx(
+        plan_rho0(kr270, r.plan.q, r.plan.repeats, unknowns, kr270.test_pose[None], 0.01), rel=1e-9)
+
+
+def test_better_than_random_and_d_optimal(default_design, kr270):
+    r = default_design
+    assert r.rho0 < r.d_optimal_rho0 < r.random_rho0
+    # The D-optimal plan is D-better: its parameter covariance determinant is smaller.
+    space = r.context
+    assert space.plan_criteria(r.d_optimal_plan)["D"] < r.plan_criteria["D"]
+    # An independent random plan of 18 candidates is worse than the designed one.
+    rng = np.random.default_rng(11)
+    q = space.q[rng.choice(space.K, 18, replace=False)]
+    assert plan_rho0(kr270, q, np.ones(18), Unknowns.build(kr270), kr270.test_pose[None], 0.01) > r.rho0
+
+
+def test_design_document_has_specs_fields(default_design):
+    doc = doe.design_document(default_design)
+    assert set(doc) == {"schema_version", "rho0", "bound", "efficiency", "measurements", "poses",
+                        "sigma", "criterion", "candidates", "time_s", "random_rho0", "d_optimal_rho0"}
+    assert doc["schema_version"] == 1 and doc["rho0"] == default_design.rho0
+
+
+def test_tradeoff_for_18_measurements(default_design):
+    rows = tradeoff(default_design)
+    assert [row["poses"] for row in rows] == [5, 6, 9, 18]
+    assert [row["repeats"] for row in rows] == [[4, 4, 4, 3, 3], [3] * 6, [2] * 9, [1] * 18]
+    rho = np.array([row["rho0"] for row in rows])
+    assert np.all(np.isfinite(rho))
+    # Section 6.3: repeating a few optimal poses costs little once m > 5 (here within 10 %).
+    assert np.all(rho[1:] <= 1.10 * default_design.rho0)
+    assert rho[0] > rho[-1]
+
+
+def test_known_base_and_tool_is_eq34(kr270):
+    # With base and tool known: rho0^2 = sigma^2 trace(J0 (sum J_i^T J_i)^-1 J0^T), J from the
+    # parameter Jacobian of the three points and of the TCP (eq. 34), independent of Unknowns.
+    r = doe.design(kr270, known=("base", "tool"), candidates=2000, seed=1)
+    assert len(r.unknowns) == 18 and r.efficiency >= 0.999
+    J = kr270.parameter_jacobian(r.plan.expanded()).reshape(-1, 18)
+    J0 = kr270.parameter_jacobian(kr270.test_pose[None], points=kr270.tcp[None])[0, 0]
+    rho0 = 0.01 * np.sqrt(np.trace(J0 @ np.linalg.solve(J.T @ J, J0.T)))
+    assert r.rho0 == pytest.approx(rho0, rel=1e-8)
+    assert r.rho0 <= 1.02 * r.bound
