@@ -191,3 +191,69 @@ def interior_poses(robot_doc, n, rng, margin=10.0):
     lo = np.array([lim[0] + margin for _, lim in limits])
     hi = np.array([lim[1] - margin for _, lim in limits])
     return rng.uniform(lo, hi, size=(n, len(limits)))
+
+
+def independent_rho0(robot_doc, q, q0, sigma, known=(), fix=(), step=1e-4):
+    r"""SPEC's rho0 = sigma sqrt(mean over test poses of trace(J0 M^-1 J0^T)) [mm], by finite differences.
+
+    x = (parameters not in ``fix``, one station's 3 translations [mm] and 3 small rotations [deg]
+    unless ``"base"`` in ``known``, 3 coordinates [mm] per tool point unless ``"tool"`` in
+    ``known``), at the nominal values with the station at the identity (rho0 does not depend on
+    where the station is: the station columns span the rigid motions of the tracker frame).
+
+    Parameters
+    ----------
+    robot_doc : dict, the robot TOML document
+    q : array, shape (N, n_joints), [deg]   one row per measurement (repeats expanded)
+    q0 : array, shape (K0, n_joints), [deg]  test poses
+    sigma : float, [mm]
+    """
+    names = [e["param"] for e in robot_doc["chain"] if "param" in e and e["param"] not in fix]
+    points0 = np.array(robot_doc["tool_points"], dtype=float)
+    n_pts = points0.shape[0]
+    columns = [("param", n) for n in names]
+    if "base" not in known:
+        columns += [("station", k) for k in range(6)]
+    if "tool" not in known:
+        columns += [("point", (j, c)) for j in range(n_pts) for c in range(3)]
+
+    def state(column, h):
+        dev, pts = {}, points0.copy()
+        R, t = np.eye(3), np.zeros(3)
+        kind, what = column
+        if kind == "param":
+            dev[what] = h
+        elif kind == "station":
+            if what < 3:
+                t[what] = h
+            else:
+                dphi = np.zeros(3)
+                dphi[what - 3] = h
+                R = rotation_from_vector_deg(dphi)
+        else:
+            pts[what] += h
+        return dev, pts, R, t
+
+    def y(column, h):
+        dev, pts, R, t = state(column, h)
+        rows = []
+        for qi in q:
+            T = flange_transform(robot_doc, qi, dev)
+            rows.append((t + (R @ (T[:3, 3][:, None] + T[:3, :3] @ pts.T)).T).ravel())
+        return np.concatenate(rows)
+
+    def tcp(column, h, q_test):
+        dev, pts, _, _ = state(column, h)
+        return np.concatenate([tool_pose(robot_doc, qt, dev, pts)[1] for qt in q_test])
+
+    H = np.stack([(y(c, step) - y(c, -step)) / (2 * step) for c in columns], axis=1)
+    J0 = np.stack([(tcp(c, step, q0) - tcp(c, -step, q0)) / (2 * step) for c in columns], axis=1)
+    M = H.T @ H
+    return float(sigma * np.sqrt(np.trace(J0 @ np.linalg.solve(M, J0.T)) / len(q0)))
+
+
+def read_plan_csv(path, n_joints):
+    """(q (m, n_joints) [deg], repeats (m,)) of a SPEC plan CSV."""
+    rows = list(csv.DictReader(io.StringIO(open(path).read())))
+    q = np.array([[float(r[f"q{k}"]) for k in range(1, n_joints + 1)] for r in rows])
+    return q, np.array([int(r["repeats"]) for r in rows])
