@@ -127,7 +127,7 @@ def read_measurements(path, robot, *, joint_tolerance=1e-9):
     if not path.is_file():
         raise DataFileError(path, "no such measurement file")
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet export may start with a BOM
     except (OSError, UnicodeDecodeError) as e:
         raise DataFileError(path, f"cannot be read ({e})") from e
     return parse_measurements(text, robot, source=str(path), joint_tolerance=joint_tolerance)

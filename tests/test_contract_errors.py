@@ -284,3 +284,24 @@ def test_real_entry_points_print_one_line_and_no_traceback(argv, names, inputs, 
     assert len(p.stderr.splitlines()) == 1, p.stderr
     assert all(n in p.stderr for n in names), p.stderr
     assert listing(tmp_path) == []
+
+
+def test_measurement_file_with_a_utf8_bom_is_read(inputs, tmp_path, capsys):
+    """Spreadsheet exports often start with a byte-order mark; it is not part of the first comment/header."""
+    path = tmp_path / "bom.csv"
+    path.write_text((inputs / "meas.csv").read_text(), encoding="utf-8-sig")
+    status, _, err = run_cli(identify_main, [path, "-o", tmp_path / "r.json"], capsys)
+    assert status == 0, err
+    ref = tmp_path / "ref.json"
+    assert run_cli(identify_main, [inputs / "meas.csv", "-o", ref], capsys)[0] == 0
+    a, b = json.loads((tmp_path / "r.json").read_text()), json.loads(ref.read_text())
+    assert a["parameters"] == b["parameters"]
+
+
+def test_failed_run_leaves_an_existing_output_untouched(inputs, tmp_path, capsys):
+    """Whole or not at all: a previous result.json survives a run that fails late (identifiability)."""
+    out = tmp_path / "r.json"
+    out.write_text("previous\n")
+    status, _, err = run_cli(identify_main, [inputs / "few.csv", "-o", out], capsys)
+    assert status == 2 and len(err.splitlines()) == 1 and "few.csv" in err
+    assert out.read_text() == "previous\n" and listing(tmp_path) == ["r.json"]
