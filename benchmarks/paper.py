@@ -135,7 +135,8 @@ def table3(seed=0):
             t = time.perf_counter()
             plan, _, _ = space.plan("test-pose", N, m)
             rho0 = space.rho0(plan.q, plan.repeats)
-            label = f"{rho0 * 1e3:6.3f}" + (f" m={plan.poses:<2d}" if m is None else f" {time.perf_counter() - t:4.1f}s")
+            value = f"{rho0 * 1e3:6.3f}" if np.isfinite(rho0) else "singular"
+            label = value + (f" m={plan.poses:<2d}" if m is None else f" {time.perf_counter() - t:4.1f}s")
             row.append(f"{label:>14}")
         bound, _ = space.relaxed_rho0(N)
         print(f"  {N:4d} | " + " ".join(row) + f" {bound * 1e3:7.3f}")

@@ -9,7 +9,7 @@ and noise :math:`e_{ij}`: isotropic with std :math:`\sigma` per coordinate, or
 the tracker model (radial std A along the line of sight, transverse std
 B + C·d, d the distance in m, C in µm per m).
 
-Decisions (the README's reference section repeats them):
+Decisions where SPEC is silent:
 
 - Deviations: every calibration parameter gets an independent normal
   deviation with std ``deviation_std[0]`` mm (lengths) or ``deviation_std[1]``
