@@ -53,11 +53,11 @@ def test_simulated_csv_reads_back_and_noise_free_loop_is_exact(tmp_path):
 def test_monte_carlo_matches_eq40_on_planar2r():
     robot = model.load_robot("planar2r")
     plan = Plan(np.array([[0.0, -46.0], [0.0, 46.0]]), np.array([1, 1]))
-    res = evaluate(robot, plan, sigma=1.0, trials=1500, seed=3)
+    res = evaluate(robot, plan, sigma=1.0, trials=2000, seed=3)
     expected = eq40([-46.0, 46.0], 20.0, 1.0)
     assert res.rho0 == pytest.approx(expected, rel=1e-9)
-    # Relative standard error of the RMS is at most sqrt(1/(2T)) = 1.8%: 3 sigma.
-    assert res.mc_rho0 == pytest.approx(expected, rel=0.055)
+    # Relative standard error of the RMS is at most sqrt(1/(2T)) = 1.6%: about 3 sigma.
+    assert res.mc_rho0 == pytest.approx(expected, rel=0.05)
     assert res.mc_ci95[0] < res.mc_rho0 < res.mc_ci95[1]
     assert res.position_only and res.failures == 0
     # Uncompensated: TCP error J dpi with dTCP/dpx1, dTCP/dpx2 unit vectors, std 0.5 mm -> 0.5*sqrt(2).
@@ -66,8 +66,8 @@ def test_monte_carlo_matches_eq40_on_planar2r():
 
 def test_monte_carlo_matches_prediction_on_kr270():
     robot = model.load_robot("kr270")
-    res = evaluate(robot, KR_PLAN, sigma=0.01, trials=150, seed=1)
-    # Relative standard error of the RMS <= sqrt(1/(2T)) = 5.8%; 15% tolerance.
+    res = evaluate(robot, KR_PLAN, sigma=0.01, trials=200, seed=1)
+    # Relative standard error of the RMS <= sqrt(1/(2T)) = 5%; 15% tolerance.
     assert res.mc_rho0 == pytest.approx(res.rho0, rel=0.15)
     assert not res.position_only
     assert res.uncompensated_rms > 5 * res.mc_rho0
