@@ -13,10 +13,12 @@ from doe.__main__ import main as doe_main
 from identify.__main__ import main as identify_main
 from test_contract_support import (
     KR270_PARAMETERS,
+    document_model,
     independent_rho0,
     interior_poses,
     read_plan_csv,
     run_cli,
+    tool_in_flange,
     write_plan,
 )
 
@@ -153,3 +155,13 @@ def test_evaluate_without_trials_reports_the_prediction_only(files, kr270_doc, t
                                 np.array([kr270_doc["test_pose"], [10, -60, 80, 20, 40, 10]]), 0.01,
                                 known=("tool",), fix=("pz5",))
     assert doc["rho0"] == pytest.approx(expected, rel=1e-6)
+
+
+def test_reported_tcp_moves_rigidly_with_the_estimated_points(files):
+    """SPEC, The TCP: nominal tcp in F carried by the least-squares rigid motion of the points."""
+    for name in ("result.json", "truth.json"):
+        doc = json.loads((files / name).read_text())
+        _, _, points = document_model(doc)
+        _, tcp = tool_in_flange(doc["robot"], points)
+        np.testing.assert_allclose(doc["tcp"], tcp, atol=1e-9)
+        assert np.linalg.norm(tcp - np.array(doc["robot"]["tcp"])) > 0.1  # the points did move

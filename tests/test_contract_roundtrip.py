@@ -318,3 +318,27 @@ def test_tracker_noise_weights_give_chi2_dof_near_one(tmp_path, kr270_doc):
     s = 0.005 + 2e-6 * dist
     expected = np.sqrt(np.mean((0.02 ** 2 + 2 * s ** 2) / 3))
     assert r["sigma"] == pytest.approx(expected * np.sqrt(r["chi2_dof"]), rel=0.02)
+
+
+def test_compensate_error_column_is_the_covariance_propagated_to_the_tcp(noisy, kr270_doc, capsys):
+    """error = sqrt(trace(J C J^T)), J = d TCP / d x at the corrected joints, the TCP moving with the points."""
+    d, _, result, _ = noisy
+    q = _targets(kr270_doc, d / "targets_err.csv", n=3, seed=16)
+    status, out, err = run_cli(identify_main, ["compensate", d / "targets_err.csv", "--result",
+                                               d / "result.json"], capsys)
+    assert status == 0, err
+    rows = list(csv.DictReader(out.splitlines()))  # no -o: the CSV alone on stdout
+    assert [r["id"] for r in rows] == ["T1", "T2", "T3"]
+    qc = np.array([[float(r[f"q{k}"]) for k in range(1, 7)] for r in rows])
+    names = result["covariance"]["names"]
+    C = np.array(result["covariance"]["matrix"])
+    state = _state(result)
+    for qci, row in zip(qc, rows):
+        def tcp(name, h):
+            dev, points, _ = _perturbed(state, name, h)
+            return tool_pose(result["robot"], qci, dev, points)[1]
+        J = np.stack([(tcp(n, 1e-4) - tcp(n, -1e-4)) / 2e-4 for n in names], axis=1)
+        assert float(row["error"]) == pytest.approx(np.sqrt(np.trace(J @ C @ J.T)), rel=1e-3, abs=2e-6)
+    # Same order as the design criterion: at the test pose, rho0 with sigma estimated.
+    assert 0.1 * result["sigma"] < float(rows[0]["error"]) < 3 * result["sigma"]
+    assert np.all(np.abs(qc - q) < 1.0)  # corrections of a sub-mm, sub-0.1-deg robot are small
