@@ -98,6 +98,8 @@ def inputs(tmp_path_factory):
                                           .read_text().replace('T = "Tx", value = 800.0',
                                                                'T = "Tw", value = 800.0'))
     (d / "no_chain.toml").write_text("schema_version = 1\nname = 'x'\n")
+    lines = [ln for ln in meas if not ln.startswith("#")]
+    w("station_s9.csv", [lines[0] + ",station"] + [ln + ",S9" for ln in lines[1:]])
     (d / "adir").mkdir()
     return d
 
@@ -139,6 +141,7 @@ CASES = [
     ("identify", "{in}/meas.csv -o {in}/adir", ["adir", "directory"]),
     ("identify", "{in}/meas.csv --validate {in}/missing.csv -o {out}/r.json", ["missing.csv"]),
     ("identify", "{in}/meas.csv --validate {in}/nan.csv -o {out}/r.json", ["nan.csv:7"]),
+    ("identify", "{in}/meas.csv --validate {in}/station_s9.csv -o {out}/r.json", ["station_s9.csv", "S9"]),
     ("identify", "{in}/meas.csv --qp-solver nosuch -o {out}/r.json", ["nosuch"]),
     ("identify", "{in}/meas.csv --sampling=-3 -o {out}/r.json", ["--sampling"]),
     # python -m identify compensate
