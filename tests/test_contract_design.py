@@ -105,11 +105,13 @@ def test_design_test_pose_outside_limits_is_a_user_error(inputs, tmp_path, capsy
                                        "ValueError traceback from numpy in design, simulate and evaluate")
 @pytest.mark.parametrize("argv", [
     "design --robot planar2r --measurements 2 --seed=-1 -o {out}/p.csv --report {out}/d.json",
-    "simulate {out}/../plan.csv -o {out}/m.csv --robot planar2r --seed=-1",
+    "simulate {plan} -o {out}/m.csv --robot planar2r --seed=-1",
 ])
-def test_negative_seed_is_a_user_error(argv, tmp_path, capsys):
-    (tmp_path.parent / "plan.csv").write_text("pose,q1,q2,repeats\n1,0,45,1\n2,30,-45,1\n")
-    check_user_error(doe_main, "python -m doe", argv.format(out=tmp_path).split(), ["--seed"], capsys, tmp_path)
+def test_negative_seed_is_a_user_error(argv, tmp_path, tmp_path_factory, capsys):
+    plan = tmp_path_factory.mktemp("seed_plan") / "plan.csv"
+    plan.write_text("pose,q1,q2,repeats\n1,0,45,1\n2,30,-45,1\n")
+    check_user_error(doe_main, "python -m doe", argv.format(out=tmp_path, plan=plan).split(), ["--seed"], capsys,
+                     tmp_path)
 
 
 # --- design.json and the plan written ---------------------------------------------------------------
