@@ -6,7 +6,20 @@ Each subcommand is one plain function in its own module; this file only parses.
 import argparse
 import sys
 
+from model.cli_support import OneLineArgumentParser
+
 __all__ = ["get_argument_parser", "main"]
+
+
+def _seed(text):
+    """argparse type: a non-negative integer seed."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is negative; give a seed >= 0")
+    return value
 
 
 def _common(p, test_pose=True):
@@ -14,11 +27,11 @@ def _common(p, test_pose=True):
     if test_pose:
         p.add_argument("--test-pose", action="append", default=None, metavar="Q",
                        help="test pose, comma-separated joints in deg (write --test-pose=-45,20); repeatable")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
 
 
 def get_argument_parser():
-    parser = argparse.ArgumentParser(prog="python -m doe", description="Design of calibration experiments.")
+    parser = OneLineArgumentParser(prog="python -m doe", description="Design of calibration experiments.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("design", help="choose the measurement poses (test-pose criterion rho0)")

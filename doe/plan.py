@@ -46,7 +46,7 @@ def read_plan(path, robot):
     n = robot.n_joints
     expected = ["pose"] + [f"q{k}" for k in range(1, n + 1)] + ["repeats"]
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as e:
         raise DataFileError(path, f"cannot be read ({e})") from e
     rows = [(i, r) for i, r in enumerate(csv.reader(text.splitlines()), 1)

@@ -1,13 +1,14 @@
 """``python -m identify MEAS.csv ...`` and ``python -m identify compensate TARGETS.csv ...`` (SPEC)."""
 
-import argparse
 import sys
+
+from model.cli_support import OneLineArgumentParser
 
 __all__ = ["get_argument_parser", "get_compensate_parser", "main"]
 
 
 def get_argument_parser():
-    p = argparse.ArgumentParser(prog="python -m identify",
+    p = OneLineArgumentParser(prog="python -m identify",
                                 description="Identify robot geometry, stations and tool points from measurements. "
                                             "'python -m identify compensate -h' for compensation.")
     p.add_argument("measurements", metavar="MEAS.csv")
@@ -27,7 +28,7 @@ def get_argument_parser():
 
 
 def get_compensate_parser():
-    p = argparse.ArgumentParser(prog="python -m identify compensate",
+    p = OneLineArgumentParser(prog="python -m identify compensate",
                                 description="Corrected joint targets from an identification result.")
     p.add_argument("targets", metavar="TARGETS.csv")
     p.add_argument("--result", required=True, metavar="result.json")

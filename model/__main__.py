@@ -1,14 +1,15 @@
 """``python -m model show [R] [--json]`` and ``python -m model reduce STRUCTURE.toml [-o robot.toml]``."""
 
-import argparse
 import json
 import sys
+
+from .cli_support import OneLineArgumentParser
 
 __all__ = ["get_argument_parser", "main"]
 
 
 def get_argument_parser():
-    parser = argparse.ArgumentParser(prog="python -m model", description="Robot models for calibration.")
+    parser = OneLineArgumentParser(prog="python -m model", description="Robot models for calibration.")
     sub = parser.add_subparsers(dest="command", required=True)
     show = sub.add_parser("show", help="parameters, joints, tool points and identifiability of a robot")
     show.add_argument("robot", nargs="?", default="kr270", help="built-in name or robot TOML file (default kr270)")

@@ -1,6 +1,7 @@
 """Shared command-line plumbing: one-line errors with exit status 2, whole-file writes."""
 
 import math
+import argparse
 import os
 import sys
 import tempfile
@@ -8,7 +9,14 @@ from pathlib import Path
 
 from .errors import UserError
 
-__all__ = ["run_command", "write_text_atomic", "parse_names", "parse_joint_values"]
+__all__ = ["OneLineArgumentParser", "run_command", "write_text_atomic", "parse_names", "parse_joint_values"]
+
+
+class OneLineArgumentParser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one stderr line and exit status 2 (SPEC, Errors)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} -h')\n")
 
 
 def run_command(function, args, prog):

@@ -101,8 +101,6 @@ def test_design_test_pose_outside_limits_is_a_user_error(inputs, tmp_path, capsy
                      ["test pose", "q2"], capsys, tmp_path)
 
 
-@pytest.mark.xfail(strict=True, reason="reported to the lead (doe/__main__.py): --seed=-1 ends in a "
-                                       "ValueError traceback from numpy in design, simulate and evaluate")
 @pytest.mark.parametrize("argv", [
     "design --robot planar2r --measurements 2 --seed=-1 -o {out}/p.csv --report {out}/d.json",
     "simulate {plan} -o {out}/m.csv --robot planar2r --seed=-1",

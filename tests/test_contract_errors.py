@@ -265,13 +265,16 @@ def test_evaluate_unidentifiable_plan_names_file_and_parameters(inputs, tmp_path
 
 @pytest.mark.parametrize("argv", ["identify --robot", "identify", "doe simulate {in}/plan.csv",
                                   "doe evaluate {in}/plan.csv --trials x", "doe nosuch", "model"])
-def test_malformed_flags_are_argparse_usage_errors(argv, inputs, tmp_path, capsys):
+def test_malformed_flags_are_one_line_usage_errors(argv, inputs, tmp_path, capsys):
+    # SPEC, Errors: one line on stderr, exit 2 -- argparse's two-line usage block is not that.
     command, *rest = _argv(argv, inputs, tmp_path)
     with pytest.raises(SystemExit) as e:
         MAINS[command](rest)
     assert e.value.code == 2
     _, err = capsys.readouterr()
-    assert err.startswith("usage:") and "Traceback" not in err
+    lines = err.splitlines()
+    assert len(lines) == 1 and ": error: " in lines[0] and "-h" in lines[0], err
+    assert "Traceback" not in err
     assert listing(tmp_path) == []
 
 

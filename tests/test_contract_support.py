@@ -18,8 +18,11 @@ KR270_PARAMETERS = ("px1 py1 phix1 dq2 px2 phix2 phiz2 dq3 px3 pz3 phiz3 dq4 py4
 
 
 def run_cli(main, argv, capsys):
-    """``main(argv)`` in-process: (status, stdout, stderr)."""
-    status = main([str(a) for a in argv])
+    """``main(argv)`` in-process: (status, stdout, stderr); argparse's SystemExit gives its code."""
+    try:
+        status = main([str(a) for a in argv])
+    except SystemExit as e:
+        status = e.code
     out, err = capsys.readouterr()
     return status, out, err
 
