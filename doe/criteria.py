@@ -67,8 +67,13 @@ def information(F, weights):
     return 0.5 * (M + M.T)
 
 
-def batched_cholesky(M):
-    """Cholesky factors of a stack of matrices; ``None`` entries where M is not positive definite.
+def batched_cholesky(M, rcond=1e-10):
+    """Cholesky factors of a stack of matrices, flagging those that are not safely positive definite.
+
+    A matrix counts as singular when its smallest squared Cholesky pivot is below
+    ``rcond`` times its largest diagonal entry (about a condition number above
+    1/rcond): design must keep every unknown identifiable, including those the
+    test pose does not see.
 
     Returns ``(L, ok)``: L of shape (..., n, n) (identity where not ok) and ok of bool shape (...).
     """
@@ -91,7 +96,7 @@ def batched_cholesky(M):
     # A factor with a negligible pivot is as good as singular.
     diag = np.diagonal(L, axis1=-2, axis2=-1)
     scale = np.sqrt(np.max(np.abs(np.diagonal(flat, axis1=-2, axis2=-1)), axis=-1))
-    ok &= np.min(diag, axis=-1) > 1e-7 * np.maximum(scale, 1e-300)
+    ok &= np.min(diag, axis=-1) ** 2 > rcond * np.maximum(scale, 1e-300) ** 2
     L[~ok] = np.eye(n)
     return L.reshape(shape + (n, n)), ok.reshape(shape)
 

@@ -132,10 +132,14 @@ class DesignSpace:
                                                   n_test_poses=self.test_poses.shape[0])
         return self._criteria[name]
 
-    def relaxed(self, name):
-        """The certified relaxed design of criterion ``name`` (cached)."""
+    def relaxed(self, name, method="conic"):
+        """The certified relaxed design of criterion ``name`` (cached; the first method asked wins).
+
+        ``method="first-order"`` skips the conic solver (same certificate); it serves the
+        comparison plans, whose relaxed weights only seed the exchange.
+        """
         if name not in self._relaxed:
-            rd = solve_relaxation(self.F, self.criterion(name))
+            rd = solve_relaxation(self.F, self.criterion(name), method=method)
             self.messages += [f"{name} relaxation: {m}" for m in rd.messages]
             self._relaxed[name] = rd
         return self._relaxed[name]
@@ -160,26 +164,37 @@ class DesignSpace:
                                            np.union1d(top, spread))
         return self._pools[name]
 
-    def exact(self, name, N, poses=None):
-        """Exact design on the candidates (rounding + exchange): doe.rounding.ExactDesign."""
+    def exact(self, name, N, poses=None, all_starts=False):
+        """Exact design(s) on the candidates (rounding or greedy start + exchange): doe.rounding.ExactDesign."""
         pool = self._pool(name)
         rd = self.relaxed(name)
-        return exact_design(self.F[pool], pool, rd.weights[pool], self.criterion(name), N, poses=poses)
+        return exact_design(self.F[pool], pool, rd.weights[pool], self.criterion(name), N, poses=poses,
+                            all_starts=all_starts)
 
     def rho0(self, q, repeats):
         """rho0 [mm] of poses q (m, n_joints) with repeats (m,)."""
         return plan_rho0(self.robot, q, repeats, self.unknowns, self.test_poses, self.sigma)
 
-    def plan(self, name, N, poses=None, refine=True):
-        """Exact plan of criterion ``name``, refined; returns (Plan, unrefined rho0, refined flag)."""
-        ex = self.exact(name, N, poses)
-        q = self.q[ex.indices]
-        unrefined = self.rho0(q, ex.repeats)
-        refined = False
-        if refine:
-            rp = refine_poses(self.robot, self.unknowns, q, ex.repeats, self.criterion(name), self.scale)
-            if rp.accepted:
-                q, refined = rp.q, True
+    def plan(self, name, N, poses=None, refine=True, refine_starts=2):
+        """Exact plan of criterion ``name``, refined; returns (Plan, unrefined rho0, refined flag).
+
+        The exact designs of the first ``refine_starts`` starts are refined (local optima of the
+        refinement depend on where it starts) and the best refined one is kept.
+        """
+        designs = self.exact(name, N, poses, all_starts=True)
+        crit = self.criterion(name)
+        best = None
+        for ex in designs[:max(1, refine_starts) if refine else 1]:
+            q = self.q[ex.indices]
+            value, refined = ex.value, False
+            if refine:
+                rp = refine_poses(self.robot, self.unknowns, q, ex.repeats, crit, self.scale)
+                if rp.accepted:
+                    q, value, refined = rp.q, rp.value, True
+            if best is None or value < best[0]:
+                best = (value, q, ex, refined)
+        _, q, ex, refined = best
+        unrefined = self.rho0(self.q[ex.indices], ex.repeats)
         return Plan(q + 0.0, ex.repeats.astype(int)), unrefined, refined   # + 0.0: no -0 in files
 
     def random_rho0(self, N, n_plans=100, seed=0):
@@ -328,7 +343,8 @@ def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, c
     if criterion == "D":
         d_plan, d_rho0 = plan, rho0
     else:
-        d_plan, _, _ = space.plan("D", N, poses, refine=refine)
+        space.relaxed("D", method="first-order")
+        d_plan, _, _ = space.plan("D", N, poses, refine=refine, refine_starts=1)
         d_rho0 = space.rho0(d_plan.q, d_plan.repeats)
     rand = space.random_rho0(N, random_plans, seed)
     timings["comparison"] = time.perf_counter() - t

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ExactDesign", "efficient_rounding", "repeat_pattern", "exchange", "exact_design"]
+__all__ = ["ExactDesign", "efficient_rounding", "repeat_pattern", "exchange", "greedy_design", "exact_design"]
 
 
 @dataclass
@@ -176,8 +176,49 @@ def exchange(A, criterion, counts, *, fixed_poses=False, max_moves=500, rtol=1e-
     return counts, value, moves
 
 
-def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_moves=500):
+def greedy_design(A, criterion, repeats, *, distinct=True, regularization=1e-6):
+    r"""Forward selection: add, one pose at a time, the candidate that most lowers
+    :math:`\Phi(M + r_k A_j + \epsilon I)` (the small :math:`\epsilon` lets the first, singular
+    steps be compared).
+
+    Parameters
+    ----------
+    A : array, shape (P, n, n)
+    criterion : doe.criteria.Criterion
+    repeats : sequence of int
+        Repeats of the poses in the order they are added.
+    distinct : bool
+        Whether a candidate may be chosen once only.
+    regularization : float
+        :math:`\epsilon` relative to the mean diagonal of A.
+
+    Returns
+    -------
+    counts : array of int, shape (P,)
+    """
+    P, n, _ = A.shape
+    eps = regularization * float(np.mean(np.trace(A, axis1=1, axis2=2))) / n
+    counts = np.zeros(P, dtype=int)
+    M = eps * np.eye(n)
+    for r in repeats:
+        vals = np.asarray(criterion.value(M[None] + r * A), dtype=float)
+        if distinct:
+            vals[counts > 0] = np.inf
+        j = int(np.argmin(vals)) if np.any(np.isfinite(vals)) else int(np.argmax(np.where(
+            counts > 0 if distinct else np.zeros(P, bool), -np.inf, np.trace(A, axis1=1, axis2=2))))
+        counts[j] += r
+        M = M + r * A[j]
+    return counts
+
+
+def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_moves=500, all_starts=False):
     """Exact design of N measurements on a pool of candidates, from relaxed weights.
+
+    Two starts, each improved by :func:`exchange`, the better kept: the
+    efficient rounding of the relaxed weights (with m given: the m heaviest
+    poses), and a greedy forward selection (which matters when N is close to
+    the number of poses the unknowns need, where rounding a spread relaxed
+    design leaves M nearly singular).
 
     Parameters
     ----------
@@ -192,39 +233,49 @@ def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_mo
         Measurements.
     poses : int, optional
         Distinct poses m (repeats differ by at most one); default free.
+    max_moves : int
+        Exchange moves per start at most.
+    all_starts : bool
+        Return the distinct designs of every start, best first, instead of the best.
 
     Returns
     -------
-    ExactDesign
+    ExactDesign, or list of ExactDesign
     """
     A = _pool_information(F_pool)
     w = np.asarray(weights_pool, dtype=float)
     w = w / w.sum()
     P = w.size
+    starts = []
     if poses is None:
-        counts = efficient_rounding(w, N)
-        counts, value, moves = exchange(A, criterion, counts, max_moves=max_moves)
+        starts.append(efficient_rounding(w, N))
+        starts.append(greedy_design(A, criterion, [1] * N, distinct=False))
     else:
         pattern = repeat_pattern(N, poses)
         order = np.argsort(-w, kind="stable")
-        chosen = list(order[:poses][w[order[:poses]] > 0])
-        # Fewer support points than poses: add greedily the candidates that help most.
-        while len(chosen) < poses:
-            counts = np.zeros(P, dtype=int)
-            counts[chosen] = pattern[:len(chosen)]
-            M = np.einsum("j,jab->ab", counts.astype(float), A)
-            vals = np.asarray(criterion.value(M[None] + pattern[len(chosen)] * A), dtype=float)
-            vals[chosen] = np.inf
-            if not np.any(np.isfinite(vals)):
-                # Still singular: take the largest remaining information (trace).
-                tr = np.trace(A, axis1=1, axis2=2).copy()
-                tr[chosen] = -np.inf
-                chosen.append(int(np.argmax(tr)))
-            else:
-                chosen.append(int(np.argmin(vals)))
+        heaviest = order[:poses][w[order[:poses]] > 0]
         counts = np.zeros(P, dtype=int)
-        counts[np.asarray(chosen)] = pattern
-        counts, value, moves = exchange(A, criterion, counts, fixed_poses=True, max_moves=max_moves)
-    keep = np.flatnonzero(counts > 0)
-    keep = keep[np.argsort(-counts[keep], kind="stable")]
-    return ExactDesign(np.asarray(pool)[keep], counts[keep], float(value), moves)
+        counts[heaviest] = pattern[:heaviest.size]
+        if heaviest.size < poses:
+            # Fewer support points than poses: complete greedily.
+            M = np.einsum("j,jab->ab", counts.astype(float), A)
+            for r in pattern[heaviest.size:]:
+                vals = np.asarray(criterion.value(M[None] + r * A), dtype=float)
+                vals[counts > 0] = np.inf
+                j = int(np.argmin(vals)) if np.any(np.isfinite(vals)) else \
+                    int(np.argmax(np.where(counts > 0, -np.inf, np.trace(A, axis1=1, axis2=2))))
+                counts[j] = r
+                M = M + r * A[j]
+        starts.append(counts)
+        starts.append(greedy_design(A, criterion, pattern, distinct=True))
+    designs = []
+    for counts in starts:
+        counts, value, moves = exchange(A, criterion, counts, fixed_poses=poses is not None,
+                                        max_moves=max_moves)
+        keep = np.flatnonzero(counts > 0)
+        keep = keep[np.argsort(-counts[keep], kind="stable")]
+        ex = ExactDesign(np.asarray(pool)[keep], counts[keep], float(value), moves)
+        if not any(set(zip(d.indices, d.repeats)) == set(zip(ex.indices, ex.repeats)) for d in designs):
+            designs.append(ex)
+    designs.sort(key=lambda d: d.value)
+    return designs if all_starts else designs[0]

@@ -74,7 +74,8 @@ def independent_optimum(F, crit, rng):
     def f(z):
         w = np.exp(z - z.max())
         w /= w.sum()
-        return float(crit.value(information(F, w)))
+        v = float(crit.value(information(F, w)))
+        return v if np.isfinite(v) else 1e10
 
     best = np.inf
     for _ in range(3):

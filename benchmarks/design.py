@@ -1,0 +1,125 @@
+"""Benchmark of the design: relaxation at 10^4 and 10^5 candidates, and the whole default command.
+
+    python benchmarks/design.py [--blas-threads N] [--candidates 10000 100000] [--skip-command]
+
+For each candidate count (KR-270, 33 unknowns, test-pose criterion) a fresh
+process generates the candidates, computes the measurement rows and solves
+the certified relaxation; it reports the time of each stage, the certified
+efficiency, the conic rounds and the peak memory (``tracemalloc`` peak of
+Python and NumPy allocations, and the process's peak resident size). Then
+``python -m doe design`` with SPEC's defaults is timed end to end.
+
+Targets (issue 4): relaxation < 3 s at 10^4 and < 20 s at 10^5 with peak memory
+< 2 GB; whole default command < 20 s.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def relaxation_case(K, seed):
+    import resource
+    import tracemalloc
+
+    tracemalloc.start()
+    import numpy as np
+
+    from doe.candidates import generate_candidates
+    from doe.criteria import make_criterion
+    from doe.information import test_pose_rows
+    from doe.optimal_design import _rows_scaled
+    from doe.relaxation import column_scale, solve_relaxation
+    from model import load_robot
+    from model.unknowns import Unknowns
+
+    robot = load_robot("kr270")
+    unknowns = Unknowns.build(robot)
+    t0 = time.perf_counter()
+    q = generate_candidates(robot, K, seed)
+    t1 = time.perf_counter()
+    F = _rows_scaled(robot, q, unknowns)
+    scale = column_scale(F)
+    F *= scale
+    t2 = time.perf_counter()
+    crit = make_criterion("test-pose", n_parameters=unknowns.n_parameters, scale=scale,
+                          J0=test_pose_rows(robot, robot.test_pose, unknowns))
+    rd = solve_relaxation(F, crit)
+    t3 = time.perf_counter()
+    _, peak = tracemalloc.get_traced_memory()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0       # kB -> MB (Linux)
+    return {
+        "candidates": K, "unknowns": unknowns.size,
+        "candidates_s": t1 - t0, "rows_s": t2 - t1, "relaxation_s": t3 - t2,
+        "first_order_s": rd.timings["first_order"], "conic_s": rd.timings["conic"],
+        "certificate_s": rd.timings["certificate"],
+        "efficiency": rd.efficiency, "status": rd.status, "solver": rd.solver, "rounds": rd.rounds,
+        "working_set": int(rd.working_set.size), "support": int(rd.support.size),
+        "bound_rho0_N18_mm": 0.01 * float(np.sqrt(rd.value / 18)),
+        "tracemalloc_peak_MB": peak / 2 ** 20, "peak_rss_MB": rss,
+    }
+
+
+def command_case(env):
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "doe", "design", "-o", "plan.csv",
+                               "--report", "design.json"], cwd=tmp, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if done.returncode != 0:
+            raise RuntimeError(done.stderr)
+        doc = json.loads(Path(tmp, "design.json").read_text())
+    return {"wall_s": wall, **doc}, done.stdout
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--candidates", type=int, nargs="+", default=[10000, 100000])
+    parser.add_argument("--blas-threads", type=int, default=None,
+                        help="set OPENBLAS/OMP/MKL_NUM_THREADS for the measured processes")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--skip-command", action="store_true")
+    parser.add_argument("--case", type=int, default=None, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.case is not None:
+        print(json.dumps(relaxation_case(args.case, args.seed)))
+        return 0
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    if args.blas_threads:
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            env[var] = str(args.blas_threads)
+    print(f"design benchmark (KR-270, test-pose criterion), BLAS threads: "
+          f"{args.blas_threads or 'default'}, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    for K in args.candidates:
+        done = subprocess.run([sys.executable, __file__, "--case", str(K), "--seed", str(args.seed)],
+                              env=env, capture_output=True, text=True)
+        if done.returncode != 0:
+            print(done.stderr)
+            return 1
+        r = json.loads(done.stdout.strip().splitlines()[-1])
+        print(f"K = {K:>7}: relaxation {r['relaxation_s']:.2f} s (first-order {r['first_order_s']:.2f}, "
+              f"conic {r['conic_s']:.2f} in {r['rounds']} round(s), certificate {r['certificate_s']:.2f}); "
+              f"efficiency {r['efficiency']:.6f} ({r['status']}, {r['solver']}), support {r['support']}, "
+              f"working set {r['working_set']}; candidates {r['candidates_s']:.2f} s, rows {r['rows_s']:.2f} s; "
+              f"peak memory {r['tracemalloc_peak_MB']:.0f} MB traced, {r['peak_rss_MB']:.0f} MB resident; "
+              f"bound rho0(N=18) {r['bound_rho0_N18_mm'] * 1000:.3f} um")
+    if not args.skip_command:
+        r, _ = command_case(env)
+        print(f"python -m doe design (defaults): {r['wall_s']:.2f} s wall (time_s {r['time_s']:.2f}); "
+              f"rho0 {r['rho0'] * 1000:.3f} um, bound {r['bound'] * 1000:.3f} um, efficiency "
+              f"{r['efficiency']:.6f}, random {r['random_rho0'] * 1000:.3f} um, "
+              f"D-optimal {r['d_optimal_rho0'] * 1000:.3f} um, {r['poses']} poses")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
