@@ -40,6 +40,8 @@ def relaxation_case(K, seed):
     from model import load_robot
     from model.unknowns import Unknowns
 
+    import scipy.stats  # noqa: F401  (its import is not the candidates' time)
+
     robot = load_robot("kr270")
     unknowns = Unknowns.build(robot)
     t0 = time.perf_counter()

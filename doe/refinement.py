@@ -24,7 +24,7 @@ import numpy as np
 
 from .information import measurement_rows
 
-__all__ = ["RefinedPoses", "refine_poses"]
+__all__ = ["RefinedPoses", "refine_poses", "plan_value_and_gradient"]
 
 
 @dataclass
@@ -45,6 +45,50 @@ class RefinedPoses:
     accepted: bool
     iterations: int
     message: str
+
+
+def plan_value_and_gradient(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3):
+    r"""Criterion of a plan and its gradient with respect to the joints.
+
+    .. math::
+        \Phi\Big(\sum_i r_i F_i^T F_i\Big), \qquad
+        \frac{\partial \Phi}{\partial q_{ik}} = 2 r_i \Big\langle F_i G, \frac{\partial F_i}{\partial q_{ik}}\Big\rangle
+
+    Parameters
+    ----------
+    robot : model.Robot
+    unknowns : model.unknowns.Unknowns
+    q : array, shape (m, n_joints), [deg or mm]
+    repeats : array, shape (m,)
+    criterion : doe.criteria.Criterion
+        In the column-scaled coordinates given by ``scale``.
+    scale : array, shape (n_x,)
+    step : float
+        Central-difference step of the measurement rows [deg or mm].
+
+    Returns
+    -------
+    value : float
+        ``inf`` (with a zero gradient) when the plan's M is singular.
+    gradient : array, shape (m, n_joints), [per deg or per mm]
+    """
+    q = robot.check_joints(q)
+    m, nj = q.shape
+    r = np.asarray(repeats, dtype=float)
+    F = measurement_rows(robot, q, unknowns) * scale
+    M = np.einsum("i,ira,irb->ab", r, F, F)
+    v = float(criterion.value(M))
+    if not np.isfinite(v):
+        return v, np.zeros((m, nj))
+    G = criterion.gradient(M)
+    # Central differences of every pose's rows along every joint, in one call.
+    eye = np.eye(nj) * step
+    qp = (q[:, None, :] + eye[None]).reshape(-1, nj)
+    qm = (q[:, None, :] - eye[None]).reshape(-1, nj)
+    dF = (measurement_rows(robot, qp, unknowns) - measurement_rows(robot, qm, unknowns)) * scale
+    dF = dF.reshape(m, nj, F.shape[1], F.shape[2]) / (2 * step)
+    grad = 2.0 * r[:, None] * np.einsum("ira,ikra->ik", F @ G, dF)
+    return v, grad
 
 
 def _log_value(criterion, value):
@@ -103,7 +147,6 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
     start_value = value_of(q0)
     if not np.isfinite(start_value):
         return RefinedPoses(q0, start_value, start_value, False, 0, "singular start")
-    eye = np.eye(nj) * step
     if variable_scale is None:
         variable_scale = [180.0 / np.pi if t == "revolute" else 100.0 for t in robot.joint_types]
     vs = np.tile(np.asarray(variable_scale, dtype=float), m)
@@ -111,18 +154,9 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
 
     def objective(x):
         qq = (x * vs).reshape(m, nj)
-        F = rows(qq)
-        M = information_of(F)
-        v = float(criterion.value(M))
+        v, grad = plan_value_and_gradient(robot, unknowns, qq, r, criterion, scale, step=step)
         if not np.isfinite(v):
             return 1e3, np.zeros_like(x)
-        G = criterion.gradient(M)
-        # Central differences of every pose's rows along every joint, in one call.
-        qp = (qq[:, None, :] + eye[None]).reshape(-1, nj)
-        qm = (qq[:, None, :] - eye[None]).reshape(-1, nj)
-        dF = (rows(qp) - rows(qm)).reshape(m, nj, F.shape[1], F.shape[2]) / (2 * step)
-        FG = F @ G                                                # (m, rows, n)
-        grad = 2.0 * r[:, None] * np.einsum("ira,ikra->ik", FG, dF)
         f = _log_value(criterion, v)
         df = grad / criterion.p if criterion.name == "D" else grad / v
         if v < best["value"] and np.all(robot.within_limits(qq)) and np.all(robot.within_workcell(qq)):

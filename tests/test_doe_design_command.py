@@ -80,22 +80,22 @@ def run_error(argv, tmp_path, capsys):
     return err
 
 
-@pytest.mark.parametrize("extra, match", [
+@pytest.mark.parametrize("extra, pattern", [
     (["--poses", "4"], r"--poses 4 is too few: each pose adds at most 6 to the rank.* 33 unknowns need "
                        r"at least 5 distinct pose"),
     (["--measurements", "4"], r"--measurements 4 is too few: .*at least 5 distinct pose"),
-    (["--measurements", "6", "--poses", "7"], "--poses 7 exceeds --measurements 6"),
-    (["--sigma", "-1"], "--sigma -1"),
-    (["--candidates", "0"], "--candidates 0"),
-    (["--test-pose=1,2,3"], "expected 6 joint values"),
-    (["--fix", "px9"], "unknown parameter 'px9'"),
-    (["--known", "tools"], "--known 'tools'"),
-    (["--candidates-file", "/nonexistent/c.csv"], "no such candidates file"),
-    (["--target-rho0", "0"], "--target-rho0 0"),
+    (["--measurements", "6", "--poses", "7"], r"--poses 7 exceeds --measurements 6"),
+    (["--sigma", "-1"], r"--sigma -1"),
+    (["--candidates", "0"], r"--candidates 0"),
+    (["--test-pose=1,2,3"], r"expected 6 joint values"),
+    (["--fix", "px9"], r"unknown parameter 'px9'"),
+    (["--known", "tools"], r"--known 'tools'"),
+    (["--candidates-file", "/nonexistent/c.csv"], r"no such candidates file"),
+    (["--target-rho0", "0"], r"--target-rho0 0"),
 ])
-def test_kr270_user_errors(tmp_path, capsys, extra, match):
+def test_kr270_user_errors(tmp_path, capsys, extra, pattern):
     err = run_error(["design"] + extra, tmp_path, capsys)
-    assert re.search(match if match.startswith("--") and "too few" in match else re.escape(match), err)
+    assert re.search(pattern, err), err
 
 
 def test_unidentifiable_model_is_a_user_error(tmp_path, capsys):
