@@ -10,21 +10,14 @@ target with the true robot. Targets: under 30 s for 1000 trials, Monte-Carlo
 rho0 within 10% of the predicted one.
 """
 
-import os
+import argparse
 import sys
+import time
 
-# benchmarks/identify.py would shadow the identify package (a script's folder comes first on
-# sys.path): re-run with ``python -P``, which leaves that folder out.
-if __name__ == "__main__" and not sys.flags.safe_path:
-    os.execv(sys.executable, [sys.executable, "-P", *sys.argv])
+import numpy as np
 
-import argparse  # noqa: E402
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-import model  # noqa: E402
-from doe.evaluate import ProgressBar, evaluate  # noqa: E402
+import model
+from doe.evaluate import ProgressBar, evaluate
 
 
 def main(argv=None):

@@ -8,24 +8,17 @@ is redone for the KR-270 with ``doe.design``; Table 9 identifies simulated
 KR-270 data (sigma 0.1 mm, true deviations = the paper's Table 8 values).
 """
 
-import os
+import argparse
 import sys
+import time
 
-# benchmarks/identify.py would shadow the identify package (a script's folder comes first on
-# sys.path): re-run with ``python -P``, which leaves that folder out.
-if __name__ == "__main__" and not sys.flags.safe_path:
-    os.execv(sys.executable, [sys.executable, "-P", *sys.argv])
+import numpy as np
 
-import argparse  # noqa: E402
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-import model  # noqa: E402
-from doe.evaluate import ProgressBar, evaluate  # noqa: E402
-from doe.information import plan_rho0  # noqa: E402
-from doe.plan import Plan  # noqa: E402
-from model.unknowns import Unknowns  # noqa: E402
+import model
+from doe.evaluate import ProgressBar, evaluate
+from doe.information import plan_rho0
+from doe.plan import Plan
+from model.unknowns import Unknowns
 
 SECTIONS = ("table2", "fig7", "table3", "table9")
 

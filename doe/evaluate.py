@@ -38,7 +38,7 @@ from .plan import Plan
 from .simulate import DEFAULT_DEVIATION_STD, simulate
 
 __all__ = ["EvaluationResult", "evaluate", "predicted_rho0", "monte_carlo_trial",
-           "rms_confidence_interval", "ProgressBar", "default_identifier"]
+           "rms_confidence_interval", "ProgressBar", "default_identifier", "unidentifiable_plan_error"]
 
 
 @dataclass
@@ -84,6 +84,48 @@ def predicted_rho0(robot, plan, test_poses, sigma, *, known=None, fix=(), statio
     return plan_rho0(robot, plan.q, plan.repeats, unknowns, np.atleast_2d(test_poses), sigma)
 
 
+def unidentifiable_plan_error(robot, plan, *, known=None, fix=(), stations=1, source="the plan",
+                              rank_rtol=1e-7):
+    r"""The :class:`IdentifiabilityError` of a plan whose rho0 is infinite, naming the unknowns.
+
+    The stacked plan Jacobian (each pose's rows ``F_i`` once; repeats do not change
+    the rank), column-scaled, as ``identify`` checks its data
+    (:func:`identify.identifiability.require_identifiable`): the null vectors of
+    :math:`F D^{-1}` are the combinations of unknowns that no measurement of the plan sees.
+    ``rank_rtol`` 1e-7 matches :func:`doe.information.rho0_from_information`, which calls
+    M singular beyond condition 1e14 = (1e7)^2.
+
+    Parameters
+    ----------
+    robot : Robot
+    plan : Plan
+    source : str
+        The plan's file name.
+
+    Returns
+    -------
+    IdentifiabilityError
+    """
+    from identify.identifiability import rank_report, require_identifiable
+
+    from .information import measurement_rows
+
+    station_ids = tuple(f"S{s}" for s in range(1, stations + 1))
+    unknowns = Unknowns.build(robot, known=known, fix=fix, station_ids=station_ids)
+    F = measurement_rows(robot, plan.q, unknowns).reshape(-1, unknowns.size)
+    short = (f": {F.shape[0]} distinct equations for {unknowns.size} unknowns"
+             if F.shape[0] < unknowns.size else "")
+    where = f"{source} ({plan.measurements} measurements, {plan.poses} poses{short})"
+    if not rank_report(F, unknowns.names, rtol=rank_rtol).full_rank:
+        try:
+            require_identifiable(F, unknowns.names, F.shape[0], source=where, rtol=rank_rtol)
+        except IdentifiabilityError as e:
+            return e
+    return IdentifiabilityError(f"{where} cannot identify every unknown: its information matrix is "
+                                "numerically singular (rho0 infinite); add poses or use --fix / --known",
+                                unknowns.names)
+
+
 def rms_confidence_interval(squared_errors, level=0.95):
     r"""Interval of :math:`\sqrt{E[e^2]}` from samples of :math:`e^2` (CLT on their mean).
 
@@ -111,10 +153,14 @@ def rms_confidence_interval(squared_errors, level=0.95):
 
 
 def default_identifier(robot, measurements, *, known=None, fix=()):
-    """identify.identify, returning (deviations array [mm or deg], tool points (n, 3) [mm])."""
+    """identify.identify, returning (deviations array [mm or deg], tool points (n, 3) [mm]).
+
+    Without the "before" fit and the residual analysis, which a trial does not use.
+    """
     import identify
 
-    result = identify.identify(robot, measurements, known=known, fix=fix)
+    result = identify.identify(robot, measurements, known=known, fix=fix, before=False,
+                               residual_analysis=False)
     if not getattr(result, "converged", True):
         raise RobocalError("identification did not converge")
     return robot.deviation_vector(dict(result.deviations)), np.asarray(result.tool_points, dtype=float)
@@ -206,7 +252,8 @@ class ProgressBar:
 
 
 def evaluate(robot, plan, *, test_poses=None, sigma=0.01, known=None, fix=(), trials=0, seed=0,
-             deviation_std=DEFAULT_DEVIATION_STD, stations=1, identifier=None, progress=None):
+             deviation_std=DEFAULT_DEVIATION_STD, stations=1, identifier=None, progress=None,
+             source="the plan"):
     r"""Predicted rho0 of ``plan`` and, with ``trials``, its Monte-Carlo estimate.
 
     Parameters
@@ -222,6 +269,8 @@ def evaluate(robot, plan, *, test_poses=None, sigma=0.01, known=None, fix=(), tr
     deviation_std : (float [mm], float [deg])
     identifier : callable, see :func:`monte_carlo_trial`
     progress : ProgressBar or None
+    source : str
+        The plan's file name, for messages.
 
     Returns
     -------
@@ -230,7 +279,8 @@ def evaluate(robot, plan, *, test_poses=None, sigma=0.01, known=None, fix=(), tr
     Raises
     ------
     IdentifiabilityError
-        When the plan cannot identify every unknown (rho0 infinite).
+        When the plan cannot identify every unknown (rho0 infinite), naming the
+        dependent combination(s) (:func:`unidentifiable_plan_error`).
     UserError
         A test pose out of limits or near a singularity (it could not be compensated).
     """
@@ -246,9 +296,7 @@ def evaluate(robot, plan, *, test_poses=None, sigma=0.01, known=None, fix=(), tr
     q0 = robot.check_joints(test_poses)
     rho0 = predicted_rho0(robot, plan, q0, sigma, known=known, fix=fix, stations=stations)
     if not np.isfinite(rho0):
-        raise IdentifiabilityError(f"the plan ({plan.measurements} measurements, {plan.poses} poses) "
-                                   "cannot identify every unknown: rho0 is infinite; add poses or "
-                                   "use --fix / --known")
+        raise unidentifiable_plan_error(robot, plan, known=known, fix=fix, stations=stations, source=source)
     position_only = generic_rank(robot, False) < 6
     try:  # the test poses must be correctable: within limits, away from singularities
         compensate(CalibratedModel(robot, np.zeros(len(robot.parameter_names)), robot.tool_points),

@@ -52,9 +52,11 @@ def run(args):
     from .evaluate import ProgressBar, evaluate
     from .plan import read_plan
     from .simulate import DEFAULT_DEVIATION_STD
+    from .simulate_command import warn_radians
 
     robot = load_robot(args.robot)
     plan = read_plan(args.plan, robot)
+    warn_radians(plan, robot, args.plan, "python -m doe evaluate")
     inside = robot.within_limits(plan.q)
     if not np.all(inside):
         k = int(np.flatnonzero(~inside)[0])
@@ -78,7 +80,7 @@ def run(args):
         raise UserError(f"{args.report}: directory {Path(args.report).parent} does not exist")
     progress = ProgressBar(args.trials) if args.trials else None
     result = evaluate(robot, plan, test_poses=test_poses, sigma=args.sigma, known=known, fix=fix,
-                      trials=args.trials, seed=args.seed, progress=progress)
+                      trials=args.trials, seed=args.seed, progress=progress, source=str(args.plan))
     print(f"plan {args.plan}: {plan.measurements} measurements, {plan.poses} poses, sigma {args.sigma} mm")
     print(f"rho0 predicted       {result.rho0:.6f} mm")
     if result.trials:

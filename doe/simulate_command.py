@@ -1,6 +1,8 @@
 """``python -m doe simulate PLAN.csv -o MEAS.csv ...``: one synthetic measurement campaign."""
 
 import json
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -8,7 +10,7 @@ import numpy as np
 from model.cli_support import write_text_atomic
 from model.errors import UserError
 
-__all__ = ["run", "parse_number_list"]
+__all__ = ["run", "parse_number_list", "check_output_paths", "write_outputs", "warn_radians"]
 
 
 def parse_number_list(text, count, flag, what):
@@ -22,6 +24,65 @@ def parse_number_list(text, count, flag, what):
     return values
 
 
+def warn_radians(plan, robot, path, prog):
+    """One stderr line when the plan's joint values look like radians (as identify warns for data)."""
+    from identify.measurements import radians_message
+
+    message = radians_message(plan.q, robot, str(path))
+    if message:
+        print(f"{prog}: warning: {message}", file=sys.stderr)
+
+
+def check_output_paths(plan, output, truth=None):
+    """One-line errors, before anything is written, for output paths that cannot be written.
+
+    ``-o`` and ``--truth`` must name files (not directories) in existing
+    directories, differ from each other and from the plan read.
+    """
+    named = [("-o", output)] + ([("--truth", truth)] if truth else [])
+    for flag, out in named:
+        path = Path(out)
+        parent = path.parent
+        if not parent.is_dir():
+            raise UserError(f"{flag} {out}: directory {parent} does not exist")
+        if path.is_dir():
+            raise UserError(f"{flag} {out}: is a directory; give the name of the file to write")
+        if _same_file(path, plan):
+            raise UserError(f"{flag} {out}: is the plan being read; give another file name")
+    if truth and _same_file(Path(output), Path(truth)):
+        raise UserError(f"-o {output} and --truth {truth} name the same file; give two different names")
+
+
+def _same_file(a, b):
+    a, b = Path(a), Path(b)
+    if a.exists() and b.exists():
+        return os.path.samefile(a, b)
+    return a.resolve() == b.resolve()
+
+
+def write_outputs(files):
+    """Write every ``(path, text)`` whole, or leave none that this call created.
+
+    Each file is written by :func:`model.cli_support.write_text_atomic`; when a
+    later one fails, the files written before it that did not exist before the
+    call are removed again (a file that existed is left as written).
+    """
+    created = []
+    try:
+        for path, text in files:
+            existed = os.path.lexists(path)
+            write_text_atomic(path, text)
+            if not existed:
+                created.append(path)
+    except BaseException:
+        for path in created:
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+        raise
+
+
 def run(args):
     from model import load_robot
 
@@ -31,6 +92,7 @@ def run(args):
 
     robot = load_robot(args.robot)
     plan = read_plan(args.plan, robot)
+    warn_radians(plan, robot, args.plan, "python -m doe simulate")
     inside = robot.within_limits(plan.q)
     if not np.all(inside):
         k = int(np.flatnonzero(~inside)[0])
@@ -47,10 +109,7 @@ def run(args):
     if args.deviation_std is not None:
         deviation_std = parse_number_list(args.deviation_std, 2, "--deviation-std",
                                           "MM,DEG >= 0 (std of length and angle deviations)")
-    for out in [args.output] + ([args.truth] if args.truth else []):
-        parent = Path(out).parent
-        if not parent.is_dir():
-            raise UserError(f"{out}: directory {parent} does not exist")
+    check_output_paths(args.plan, args.output, args.truth)
     rng = np.random.default_rng(args.seed)
     measurements, truth = simulate(robot, plan, rng=rng, sigma=sigma, tracker_noise=tracker,
                                    deviation_std=deviation_std, stations=args.stations,
@@ -66,9 +125,7 @@ def run(args):
         doc = truth_document(truth)
         doc["simulation"].update({"plan": str(args.plan), "seed": args.seed})
         truth_text = json.dumps(doc, indent=2) + "\n"
-    write_text_atomic(args.output, csv_text)
-    if truth_text is not None:
-        write_text_atomic(args.truth, truth_text)
+    write_outputs([(args.output, csv_text)] + ([(args.truth, truth_text)] if truth_text is not None else []))
     print(f"{args.output}: {measurements.n_configs} measurements, {measurements.n_rows} points "
           f"({truth.info['rows_dropped']} missing), {len(measurements.station_ids)} station(s), {noise}"
           + (f"; true values in {args.truth}" if args.truth else ""))

@@ -117,50 +117,196 @@ def _document_key(document, key, path):
     return document[key]
 
 
-def model_from_result(document, path="result.json"):
-    """A :class:`CalibratedModel` from a result.json (or truth.json) document.
+def _number(value, key, path):
+    """``value`` as a float when it is a finite JSON number, else a DataFileError naming ``key``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise DataFileError(path, f"{key}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _list(value, key, path, what):
+    if not isinstance(value, list):
+        raise DataFileError(path, f"{key}: expected a list of {what}, got {type(value).__name__}")
+    return value
+
+
+def _entry(item, key, path, fields):
+    if not isinstance(item, dict):
+        raise DataFileError(path, f"{key}: expected an object with {', '.join(fields)}, got {item!r}")
+    for field in fields:
+        if field not in item:
+            raise DataFileError(path, f"{key}: missing key {field!r}")
+    return item
+
+
+def _close(a, b, rtol, *scales):
+    """|a - b| <= rtol * max(1, |scales|...) (a relative comparison that tolerates zero)."""
+    return abs(a - b) <= rtol * max([1.0] + [abs(v) for v in scales])
+
+
+def _parameters(robot, parameters, path, rtol):
+    """Deviations [mm or deg] in model order from result.json's ``parameters`` (every one, once)."""
+    deviations = np.full(len(robot.parameter_names), np.nan)
+    fixed = {}
+    for i, item in enumerate(_list(parameters, "parameters", path, "{name, nominal, estimate, deviation, ...}")):
+        _entry(item, f"parameters[{i}]", path, ("name",))
+        name = item["name"]
+        if not isinstance(name, str) or name not in robot.parameter_names:
+            raise DataFileError(path, f"parameters[{i}].name: {name!r} is not a parameter of robot {robot.name} "
+                                      f"({', '.join(robot.parameter_names)})")
+        k = robot.parameter_index(name)
+        if np.isfinite(deviations[k]):
+            raise DataFileError(path, f"parameters: {name} is listed twice")
+        key = f"parameters: {name}"
+        _entry(item, key, path, ("nominal", "estimate", "deviation"))
+        nominal = _number(item["nominal"], f"{key}: nominal", path)
+        estimate = _number(item["estimate"], f"{key}: estimate", path)
+        deviation = _number(item["deviation"], f"{key}: deviation", path)
+        if not _close(nominal, robot.nominal[k], rtol, robot.nominal[k]):
+            raise DataFileError(path, f"{key}: nominal {nominal!r} differs from the robot document's "
+                                      f"{float(robot.nominal[k])!r}")
+        if not _close(deviation, estimate - nominal, rtol, nominal, estimate):
+            raise DataFileError(path, f"{key}: deviation {deviation!r} is not estimate - nominal = "
+                                      f"{estimate - nominal!r}")
+        deviations[k] = deviation
+        if "fixed" in item:
+            if not isinstance(item["fixed"], bool):
+                raise DataFileError(path, f"{key}: fixed: expected true or false, got {item['fixed']!r}")
+            fixed[name] = item["fixed"]
+    missing = [n for n, d in zip(robot.parameter_names, deviations) if not np.isfinite(d)]
+    if missing:
+        raise DataFileError(path, f"parameters: missing {', '.join(missing)}; every parameter of robot "
+                                  f"{robot.name} must be listed once")
+    return deviations, fixed
+
+
+def _tool_points(robot, tool_points, path):
+    """Estimated reference points (n_points, 3) [mm in F] from ``tool_points`` (every point, once)."""
+    points = np.full((robot.n_points, 3), np.nan)
+    known = {}
+    for i, item in enumerate(_list(tool_points, "tool_points", path, "{point, estimate: [x, y, z]}")):
+        _entry(item, f"tool_points[{i}]", path, ("point", "estimate"))
+        j = item["point"]
+        if isinstance(j, bool) or not isinstance(j, int) or not 1 <= j <= robot.n_points:
+            raise DataFileError(path, f"tool_points[{i}].point: {j!r} is not a reference point of robot "
+                                      f"{robot.name} (1..{robot.n_points})")
+        if np.all(np.isfinite(points[j - 1])):
+            raise DataFileError(path, f"tool_points: point {j} is listed twice")
+        xyz = item["estimate"]
+        if not isinstance(xyz, list) or len(xyz) != 3:
+            raise DataFileError(path, f"tool_points: point {j}: estimate: expected [x, y, z] in mm, got {xyz!r}")
+        points[j - 1] = [_number(v, f"tool_points: point {j}: estimate", path) for v in xyz]
+        if "known" in item:
+            known[j] = item["known"]
+    missing = [str(j) for j in range(1, robot.n_points + 1) if not np.all(np.isfinite(points[j - 1]))]
+    if missing:
+        raise DataFileError(path, f"tool_points: missing point(s) {', '.join(missing)}; robot {robot.name} has "
+                                  f"{robot.n_points} reference point(s), each listed once")
+    return points, known
+
+
+def _station_flags(document, path):
+    """{station id: known} from ``stations`` (ids only when ``known`` is absent); None without stations."""
+    if "stations" not in document:
+        return None
+    out = {}
+    for i, item in enumerate(_list(document["stations"], "stations", path, "{id, translation, rotation, ...}")):
+        _entry(item, f"stations[{i}]", path, ("id",))
+        if not isinstance(item["id"], str) or item["id"] in out:
+            raise DataFileError(path, f"stations[{i}].id: {item['id']!r} is not a new station id")
+        out[item["id"]] = item.get("known")
+    return out
+
+
+def model_from_result(document, path="result.json", *, rtol=1e-9, symmetry_rtol=1e-9):
+    """A :class:`CalibratedModel` from a result.json (or truth.json) document, checked strictly.
 
     Uses ``robot`` (the nominal robot document), ``parameters`` (deviations),
     ``tool_points`` (estimates) and ``covariance`` (``names``, ``matrix``) when present.
+
+    Parameters
+    ----------
+    document : dict
+        The parsed JSON.
+    path : str
+        The file name, for messages.
+    rtol : float
+        Relative tolerance (to ``max(1, |values|)``) of ``deviation = estimate - nominal``
+        and of ``nominal`` against the robot document.
+    symmetry_rtol : float
+        Largest asymmetry of the covariance matrix, relative to its largest entry.
+
+    Raises
+    ------
+    DataFileError
+        A one-line message naming ``path`` and the key: ``schema_version`` other
+        than 1; a parameter missing, listed twice, unknown, not a finite number,
+        or whose ``deviation`` is not ``estimate - nominal``; a tool point missing
+        or listed twice; covariance names that are not the unknowns the document
+        describes (fixed parameters, known stations and points excluded), or a
+        matrix that is not finite, square and symmetric.
     """
     from model.robot_file import robot_from_dict
 
     if not isinstance(document, dict):
         raise DataFileError(path, "expected a JSON object (result.json)")
+    version = _document_key(document, "schema_version", path)
+    if isinstance(version, bool) or version != 1:
+        raise DataFileError(path, f"schema_version: expected 1, got {version!r}")
     robot = robot_from_dict(_document_key(document, "robot", path), source=f"{path}: robot")
-    deviations = np.zeros(len(robot.parameter_names))
-    parameters = _document_key(document, "parameters", path)
-    try:
-        for item in parameters:
-            deviations[robot.parameter_index(item["name"])] = float(item["deviation"])
-    except (TypeError, KeyError, ValueError) as e:
-        raise DataFileError(path, f"parameters: expected a list of {{name, deviation, ...}} ({e})") from None
-    except UserError as e:
-        raise DataFileError(path, f"parameters: {e}") from None
-    tool_points = robot.tool_points.copy()
-    try:
-        for item in _document_key(document, "tool_points", path):
-            j = int(item["point"])
-            if not 1 <= j <= robot.n_points:
-                raise DataFileError(path, f"tool_points: point {j} is not a reference point of "
-                                          f"robot {robot.name} (1..{robot.n_points})")
-            tool_points[j - 1] = np.asarray(item["estimate"], dtype=float).reshape(3)
-    except (TypeError, KeyError, ValueError) as e:
-        raise DataFileError(path, f"tool_points: expected a list of {{point, estimate: [x, y, z]}} ({e})") from None
-    if not (np.all(np.isfinite(deviations)) and np.all(np.isfinite(tool_points))):
-        raise DataFileError(path, "parameters or tool_points: values must be finite")
+    deviations, fixed = _parameters(robot, _document_key(document, "parameters", path), path, rtol)
+    tool_points, point_known = _tool_points(robot, _document_key(document, "tool_points", path), path)
+    stations = _station_flags(document, path)
     unknowns = covariance = None
-    block = document.get("covariance")
-    if block is not None:
-        try:
-            names = tuple(block["names"])
-            covariance = np.asarray(block["matrix"], dtype=float)
-        except (TypeError, KeyError, ValueError) as e:
-            raise DataFileError(path, f"covariance: expected {{names, matrix}} ({e})") from None
-        unknowns = _unknowns_from_names(robot, names, path)
-        if covariance.shape != (len(names), len(names)) or not np.all(np.isfinite(covariance)):
-            raise DataFileError(path, f"covariance: matrix must be finite and {len(names)} x {len(names)}")
+    if "covariance" in document:
+        block = _entry(document["covariance"], "covariance", path, ("names", "matrix"))
+        names = _list(block["names"], "covariance: names", path, "unknown names")
+        for n in names:
+            if not isinstance(n, str):
+                raise DataFileError(path, f"covariance: names: {n!r} is not an unknown name")
+        if len(set(names)) != len(names):
+            twice = next(n for n in names if names.count(n) > 1)
+            raise DataFileError(path, f"covariance: names: {twice} is listed twice")
+        unknowns = _unknowns_from_names(robot, tuple(names), path)
+        _check_covariance_names(unknowns, fixed, stations, point_known, path)
+        matrix = _list(block["matrix"], "covariance: matrix", path, "rows")
+        n = len(names)
+        if len(matrix) != n or any(not isinstance(row, list) or len(row) != n for row in matrix):
+            raise DataFileError(path, f"covariance: matrix: expected {n} rows of {n} numbers (one per name)")
+        covariance = np.array([[_number(v, "covariance: matrix", path) for v in row] for row in matrix])
+        if covariance.size:
+            asym = np.max(np.abs(covariance - covariance.T))
+            if asym > symmetry_rtol * np.max(np.abs(covariance)):
+                raise DataFileError(path, f"covariance: matrix is not symmetric (asymmetry {asym:.3g})")
     return CalibratedModel(robot, deviations, tool_points, unknowns, covariance)
+
+
+def _check_covariance_names(unknowns, fixed, stations, point_known, path):
+    """The covariance's unknowns agree with what ``parameters``, ``stations`` and ``tool_points`` say."""
+    in_cov = set(unknowns.parameter_names)
+    for name, is_fixed in fixed.items():
+        if is_fixed == (name in in_cov):
+            raise DataFileError(path, f"covariance: names: {name} is {'fixed' if is_fixed else 'not fixed'} in "
+                                      f"parameters but {'listed' if is_fixed else 'not listed'} in the covariance")
+    if stations is not None:
+        for sid in unknowns.station_ids:
+            if sid not in stations:
+                raise DataFileError(path, f"covariance: names: station {sid} is not in stations "
+                                          f"({', '.join(stations) or 'none'})")
+        for sid, known in stations.items():
+            if known is False and sid not in unknowns.station_ids:
+                raise DataFileError(path, f"covariance: names: station {sid} is estimated (stations) but has "
+                                          "no entries in the covariance")
+            if known is True and sid in unknowns.station_ids:
+                raise DataFileError(path, f"covariance: names: station {sid} is known (stations) but listed "
+                                          "in the covariance")
+    for j, known in point_known.items():
+        if known is False and j not in unknowns.point_indices:
+            raise DataFileError(path, f"covariance: names: tool point {j} is estimated (tool_points) but has "
+                                      "no entries in the covariance")
+        if known is True and j in unknowns.point_indices:
+            raise DataFileError(path, f"covariance: names: tool point {j} is known (tool_points) but listed "
+                                      "in the covariance")
 
 
 def _unknowns_from_names(robot, names, path):
@@ -176,15 +322,23 @@ def _unknowns_from_names(robot, names, path):
             j = int(head[1:])
             if j not in points:
                 points.append(j)
-    unknowns = Unknowns(parameters, tuple(stations), tuple(points))
-    if unknowns.names != tuple(names):
-        raise DataFileError(path, "covariance: names are not in the order (parameters, stations, tool points)")
+        elif suffix not in STATION_SUFFIXES:
+            raise DataFileError(path, f"covariance: names: {n!r} is not an unknown name "
+                                      "(a parameter, S.tx ... S.rz or tJ.x tJ.y tJ.z)")
     for n in parameters:
         if n not in robot.parameter_names:
-            raise DataFileError(path, f"covariance: {n!r} is not a parameter of robot {robot.name}")
+            raise DataFileError(path, f"covariance: names: {n!r} is not a parameter of robot {robot.name}")
+    order = [robot.parameter_index(n) for n in parameters]
+    if order != sorted(order):
+        raise DataFileError(path, "covariance: names: parameters are not in model order")
     for j in points:
         if not 1 <= j <= robot.n_points:
-            raise DataFileError(path, f"covariance: t{j} is not a reference point of robot {robot.name}")
+            raise DataFileError(path, f"covariance: names: t{j} is not a reference point of robot {robot.name}")
+    unknowns = Unknowns(parameters, tuple(stations), tuple(points))
+    if unknowns.names != tuple(names):
+        raise DataFileError(path, "covariance: names are not the unknowns in x order (parameters in model "
+                                  "order, then per station S.tx S.ty S.tz S.rx S.ry S.rz, then per tool point "
+                                  "tJ.x tJ.y tJ.z)")
     return unknowns
 
 

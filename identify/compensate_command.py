@@ -45,7 +45,7 @@ def read_targets(path, robot):
     if not path.is_file():
         raise DataFileError(path, "no such targets file")
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet export may start with a BOM
     except (OSError, UnicodeDecodeError) as e:
         raise DataFileError(path, f"cannot be read ({e})") from None
     rows = [(i, [c.strip() for c in r]) for i, r in enumerate(csv.reader(text.splitlines()), 1)
@@ -82,10 +82,14 @@ def read_targets(path, robot):
 
 def run(args):
     from .compensate import TargetError, compensate, predicted_tcp_error
+    from .measurements import radians_message
 
     model = read_result(args.result)
     robot = model.nominal
     header, body, lines, q = read_targets(args.targets, robot)
+    radians = radians_message(q, robot, str(args.targets))
+    if radians:
+        print(f"python -m identify compensate: warning: {radians}", file=sys.stderr)
     try:
         result = compensate(model, q, position_only=args.position_only)
     except TargetError as e:

@@ -41,7 +41,8 @@ METHODS = ("joint", "two-step")
 
 def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="joint",
              qp_solver="clarabel", tracker_noise=None, max_iterations=None, tolerance=1e-10,
-             sampling=0, rng=None, rank_rtol=1e-9, condition_warning=1e4, correlation_threshold=0.95):
+             sampling=0, rng=None, rank_rtol=1e-9, condition_warning=1e4, correlation_threshold=0.95,
+             registration_sigma=1.0, registration_ratio=10.0, before=True, residual_analysis=True):
     r"""Identify the robot's geometry, the tracker stations and the tool points.
 
     .. math:: \hat x = \arg\min_x \sum_r \|L_r (y_r - f_r(x))\|^2,\ lb \le \Delta\pi \le ub,
@@ -80,6 +81,20 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
         Warn when that Jacobian's condition number exceeds this.
     correlation_threshold : float
         Warn about pairs of robot parameters correlated beyond this.
+    registration_sigma : float, [mm]
+    registration_ratio : float
+        With the base known, warn that the data do not look registered to the
+        robot base frame when ``sigma`` exceeds ``registration_sigma`` and a free
+        rigid station fits the nominal robot ``registration_ratio`` times better (RMS).
+    before : bool
+        Fit the "before" model (nominal robot, best-fit stations and tool
+        points) and start the full fit from it. Without it the full fit starts
+        from the initial guess, ``residuals`` has no ``"before"`` and
+        ``before_iterations`` is 0 (for Monte-Carlo loops that only need the
+        estimates).
+    residual_analysis : bool
+        Analyse the residuals (``residuals["before"]``, ``residuals["after"]``);
+        without it ``residuals`` is empty.
 
     Returns
     -------
@@ -118,13 +133,19 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
                          N=NormalEquations.from_linearization(r0, H0).N)
 
     # 3. Before: nominal robot, best-fit stations and tool points.
-    before, before_report, _, _ = solve_joint(problem, start, columns=np.arange(n_par, n_x),
-                                              max_iterations=max_iterations, tolerance=tolerance,
-                                              qp_solver=qp_solver)
-    before_residuals = analyse_residuals(problem.residuals(before), measurements)
+    residuals = {}
+    before_iterations = 0
+    begin = start
+    if before:
+        begin, before_report, _, _ = solve_joint(problem, start, columns=np.arange(n_par, n_x),
+                                                 max_iterations=max_iterations, tolerance=tolerance,
+                                                 qp_solver=qp_solver)
+        before_iterations = before_report.iterations
+        if residual_analysis:
+            residuals["before"] = analyse_residuals(problem.residuals(begin), measurements)
 
     # 4. The full fit from there.
-    begin = problem.project(before)
+    begin = problem.project(begin)
     if method == "joint":
         final, report, r, H = solve_joint(problem, begin, max_iterations=max_iterations,
                                           tolerance=tolerance, qp_solver=qp_solver)
@@ -150,7 +171,8 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
                              source=measurements.source, rtol=rank_rtol)
         raise IdentifiabilityError(f"{measurements.source}: the Jacobian at the estimate is singular; "
                                    "the data cannot identify all unknowns", names)
-    after_residuals = analyse_residuals(problem.residuals(final), measurements)
+    if residual_analysis:
+        residuals["after"] = analyse_residuals(problem.residuals(final), measurements)
 
     deviations = {name: float(v) for name, v in zip(robot.parameter_names, final.deviations)}
     station_poses = {sid: (final.station_rotations[s].copy(), final.station_translations[s].copy())
@@ -176,6 +198,10 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
                   if a in parameter_set and b in parameter_set and abs(c) > correlation_threshold]
     for a, b, c in correlated:
         messages.append(f"{a} and {b} are strongly correlated ({c:+.3f})")
+    if "base" in known and unc.sigma > registration_sigma:
+        message = _registration_warning(problem, final, unc.sigma, report.converged, registration_ratio)
+        if message:
+            messages.insert(0, message)
 
     result = IdentificationResult(
         robot=robot, unknowns=unknowns, estimate=x, deviations=deviations,
@@ -184,8 +210,7 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
         station_poses=station_poses, covariance=unc.covariance, std=unc.std, ci95=ci95,
         sigma=unc.sigma, chi2_dof=unc.chi2_dof, dof=unc.dof, at_bound=at_bound, cost=cost,
         iterations=report.iterations, converged=report.converged, method=method,
-        residuals={"before": before_residuals, "after": after_residuals},
-        before_iterations=before_report.iterations,
+        residuals=residuals, before_iterations=before_iterations,
         step_iterations=(report.step1_iterations, report.step2_iterations),
         condition=unc.condition, correlated=correlated, warnings=messages, t95=unc.t95,
         known=tuple(known), fix=fix, bounds=all_bounds, tracker_noise=tracker_noise,
@@ -199,3 +224,40 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
                                                tolerance=tolerance)
     return result
 
+
+
+def _registration_warning(problem, estimate, sigma, converged, ratio):
+    r"""A warning when a fit with the base known is absurd because the data are not in the base frame.
+
+    The test: a free rigid station fitted to the nominal robot and tool (Kabsch,
+    :math:`\min_{R_s, t_s} \sum_r \|y_r - t_s - R_s p^{nom}_r\|^2`) explains the data
+    ``ratio`` times better (RMS) than the whole identification with the stations
+    held at the robot base frame. None when it does not (noisy but registered
+    data) or when no station can be fitted.
+
+    Parameters
+    ----------
+    problem : IdentificationProblem
+    estimate : Estimate
+        The identification's optimum.
+    sigma : float, [mm]
+    converged : bool
+    ratio : float
+    """
+    from .initial_guess import fit_stations
+
+    m, robot = problem.measurements, problem.robot
+    try:
+        rotations, translations = fit_stations(robot, m, robot.tool_points)
+    except IdentifiabilityError:
+        return None
+    p = robot.positions(m.q)[m.config, m.point - 1]
+    R, t = np.stack(rotations)[m.station], np.stack(translations)[m.station]
+    free_rms = float(np.sqrt(np.mean((m.xyz - t - np.einsum("rab,rb->ra", R, p)) ** 2)))
+    known_rms = float(np.sqrt(np.mean(problem.residuals(estimate) ** 2)))
+    if not ratio * free_rms < known_rms:
+        return None
+    return (f"with --known base the fit leaves sigma {sigma:.4g} mm"
+            f"{'' if converged else ' and does not converge'}, but a free tracker station fits the nominal "
+            f"robot to {free_rms:.3g} mm RMS: the measurements do not look registered to the robot base "
+            "frame; remove --known base to estimate the station pose")

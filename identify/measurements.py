@@ -18,7 +18,7 @@ import numpy as np
 from model.errors import DataFileError, UserError
 
 __all__ = ["Measurements", "MeasurementWarning", "measurements_to_csv", "read_measurements",
-           "parse_measurements", "check_measurements", "DEFAULT_STATION"]
+           "parse_measurements", "check_measurements", "radians_message", "DEFAULT_STATION"]
 
 #: station id of a file without a ``station`` column.
 DEFAULT_STATION = "S1"
@@ -286,6 +286,36 @@ def check_measurements(measurements, robot):
         raise UserError(f"{src}: station index out of range")
 
 
+def radians_message(q, robot, source):
+    r"""The "looks like radians" warning text for joint values ``q``, or None.
+
+    Joint values look like radians when there are at least two rows and every
+    revolute joint value lies within :math:`\pm 2\pi` (not all zero).
+
+    Parameters
+    ----------
+    q : array, shape (K, n_joints), [deg or mm]
+        Joint values as given (measurements, plan poses, targets).
+    robot : Robot
+        Gives the joint types (prismatic joints are in mm and not looked at).
+    source : str
+        File name, for the message.
+
+    Returns
+    -------
+    str or None
+    """
+    q = np.asarray(q, dtype=float)
+    revolute = [k for k, t in enumerate(robot.joint_types) if t == "revolute"]
+    if not revolute or q.ndim != 2 or q.shape[0] < 2:
+        return None
+    qr = np.abs(q[:, revolute])
+    if 0.0 < qr.max() <= 2.0 * np.pi + 1e-9:
+        return (f"{source}: every revolute joint value lies within +-2 pi ({qr.max():.3g}): they look "
+                "like radians, but joint values must be in degrees")
+    return None
+
+
 def _warn_suspicious(m, robot, config_line, metre_ratio=0.02):
     """Warnings for joints outside limits, radian-looking joints, metre-looking coordinates."""
     src = m.source
@@ -299,12 +329,9 @@ def _warn_suspicious(m, robot, config_line, metre_ratio=0.02):
         warnings.warn(f"{src}:{config_line[c]}: config {m.config_ids[c]!r} has q{k + 1} = {m.q[c, k]:g} "
                       f"outside its limits [{lim[k, 0]:g}, {lim[k, 1]:g}]{more}", MeasurementWarning,
                       stacklevel=3)
-    revolute = [k for k, t in enumerate(robot.joint_types) if t == "revolute"]
-    if revolute and m.n_configs >= 2:
-        qr = np.abs(m.q[:, revolute])
-        if 0.0 < qr.max() <= 2.0 * np.pi + 1e-9:
-            warnings.warn(f"{src}: every revolute joint value lies within +-2 pi ({qr.max():.3g}): they look "
-                          "like radians, but joint values must be in degrees", MeasurementWarning, stacklevel=3)
+    radians = radians_message(m.q, robot, src)
+    if radians:
+        warnings.warn(radians, MeasurementWarning, stacklevel=3)
     # Spread of the measured points (per station, about its centroid) against the nominal model's.
     nominal = robot.positions(m.q)[m.config, m.point - 1]
     spread_measured, spread_nominal = [], []

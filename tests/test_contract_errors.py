@@ -101,6 +101,10 @@ def inputs(tmp_path_factory):
     lines = [ln for ln in meas if not ln.startswith("#")]
     w("station_s9.csv", [lines[0] + ",station"] + [ln + ",S9" for ln in lines[1:]])
     (d / "adir").mkdir()
+    (d / "schema2.json").write_text(json.dumps(dict(doc, schema_version=2)))
+    (d / "no_tool_points.json").write_text(json.dumps(dict(doc, tool_points=[])))
+    (d / "estimate_text.json").write_text(json.dumps(dict(doc, parameters=[dict(p, estimate="x") if p["name"] == "px2"
+                                                                          else p for p in doc["parameters"]])))
     return d
 
 
@@ -166,6 +170,12 @@ CASES = [
      ["targets_norows.csv"]),
     ("identify", "compensate {in}/targets.csv --result {in}/result.json -o {out}/nodir/o.csv", ["nodir"]),
     ("identify", "compensate {in}/targets.csv --result {in}/result.json -o {in}/adir", ["adir"]),
+    ("identify", "compensate {in}/targets.csv --result {in}/schema2.json -o {out}/o.csv",
+     ["schema2.json", "schema_version"]),
+    ("identify", "compensate {in}/targets.csv --result {in}/no_tool_points.json -o {out}/o.csv",
+     ["no_tool_points.json", "tool_points"]),
+    ("identify", "compensate {in}/targets.csv --result {in}/estimate_text.json -o {out}/o.csv",
+     ["estimate_text.json", "px2", "estimate"]),
     # python -m doe simulate
     ("doe", "simulate {in}/missing.csv -o {out}/m.csv --truth {out}/t.json", ["missing.csv"]),
     ("doe", "simulate {in}/plan.csv -o {out}/m.csv --robot nosuch", ["nosuch"]),
@@ -192,6 +202,8 @@ CASES = [
     ("doe", "simulate {in}/plan.csv -o {out}/m.csv --stations 100", ["--stations"]),
     ("doe", "simulate {in}/plan.csv -o {out}/nodir/m.csv", ["nodir"]),
     ("doe", "simulate {in}/plan.csv -o {out}/m.csv --truth {out}/nodir/t.json", ["nodir"]),
+    ("doe", "simulate {in}/plan.csv -o {out}/m.csv --truth {out}/m.csv", ["m.csv", "same file"]),
+    ("doe", "simulate {in}/plan.csv -o {in}/plan.csv", ["plan.csv", "plan being read"]),
     # python -m doe evaluate
     ("doe", "evaluate {in}/missing.csv --report {out}/e.json", ["missing.csv"]),
     ("doe", "evaluate {in}/plan.csv --robot nosuch --report {out}/e.json", ["nosuch"]),
@@ -249,15 +261,11 @@ def test_user_mistake_is_one_line_exit_2_and_writes_nothing(command, template, n
                      tmp_path, inputs)
 
 
-@pytest.mark.xfail(strict=True, reason="reported to the simulate owner: the measurement CSV is written "
-                                       "before --truth fails, so it is left behind")
 def test_simulate_truth_naming_a_directory_leaves_no_measurement_file(inputs, tmp_path, capsys):
     check_user_error(doe_main, PROGS["doe"], _argv("simulate {in}/plan.csv -o {out}/m.csv --truth {in}/adir",
                                                    inputs, tmp_path), ["adir"], capsys, tmp_path)
 
 
-@pytest.mark.xfail(strict=True, reason="reported to the evaluate owner: an unidentifiable plan's message "
-                                       "names neither the plan file nor the parameters")
 def test_evaluate_unidentifiable_plan_names_file_and_parameters(inputs, tmp_path, capsys):
     check_user_error(doe_main, PROGS["doe"], _argv("evaluate {in}/plan_few.csv", inputs, tmp_path),
                      ["plan_few.csv", "px1"], capsys, tmp_path)

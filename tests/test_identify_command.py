@@ -206,3 +206,38 @@ def test_suspicious_joints_give_a_warning_line_and_still_identify(tmp_path, caps
     warn = [line for line in err.splitlines() if "warning" in line]
     assert len(warn) == 1 and "q2 = -145.5 outside its limits [-145, 0]" in warn[0]
     assert warn[0].startswith("python -m identify: warning: ")
+
+
+def test_benchmark_scripts_are_named_unlike_any_module_and_run_without_a_path_workaround():
+    # A script's own folder comes first on sys.path: benchmarks/identify.py used to shadow the
+    # identify package, so it re-ran itself with ``python -P``. Named unlike any importable
+    # module, a benchmark imports the installed packages as a plain ``python benchmarks/X.py``.
+    import importlib.util
+    import subprocess
+    from pathlib import Path
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks"
+    names = sorted(p.stem for p in bench.glob("*.py"))
+    assert "identification" in names and "identify" not in names
+    for name in names:
+        assert importlib.util.find_spec(name) is None, f"benchmarks/{name}.py shadows module {name}"
+    for name in ("identification", "montecarlo", "paper"):
+        assert "execv" not in (bench / f"{name}.py").read_text(), name
+    done = subprocess.run([sys.executable, str(bench / "identification.py"), "--help"], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "Timing of identification" in done.stdout
+
+
+def test_known_base_with_data_far_from_the_base_frame_is_legal_but_warns(tmp_path, capsys, meas_csv):
+    # The fixture's stations are metres from the robot base: with --known base nothing can explain
+    # the data (sigma of metres), yet the run is legal; one stderr line says why and what to do.
+    status, out, err = _run(capsys, [meas_csv, "--known", "base", "-o", tmp_path / "r.json"])
+    assert status == 0, err
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert doc["sigma"] > 100.0
+    warn = [line for line in err.splitlines() if "registered" in line]
+    assert len(warn) == 1
+    assert warn[0].startswith("python -m identify: warning: with --known base the fit leaves sigma ")
+    assert "remove --known base" in warn[0]
+    assert warn[0][len("python -m identify: warning: "):] in doc["warnings"]

@@ -226,3 +226,37 @@ def test_levenberg_marquardt_reaches_the_optimum_from_a_station_far_off(kr270, a
     assert report.converged
     assert report.cost == pytest.approx(ref.cost, rel=1e-9)
     np.testing.assert_allclose(ref.problem.difference(est, ref.state) / ref.std, 0.0, atol=1e-4)
+
+
+def test_without_before_and_residual_analysis_the_same_optimum(two_station_data, kr270):
+    # The "before" fit only supplies a starting point and Table 9's first column; the optimum of
+    # eq. (13) does not depend on where the iteration starts (unique minimum near the truth).
+    m, _ = two_station_data
+    full = identify(kr270, m)
+    lean = identify(kr270, m, before=False, residual_analysis=False)
+    assert lean.converged and lean.residuals == {} and lean.before_iterations == 0
+    assert full.before_iterations > 0 and set(full.residuals) == {"before", "after"}
+    assert np.max(np.abs(lean.estimate - full.estimate) / full.std) < 1e-4
+    np.testing.assert_allclose(lean.covariance, full.covariance, rtol=1e-6, atol=1e-14)
+    assert lean.cost == pytest.approx(full.cost, rel=1e-9)
+    only_before = identify(kr270, m, residual_analysis=False)
+    assert only_before.residuals == {} and only_before.before_iterations == full.before_iterations
+
+
+def test_known_base_with_unregistered_data_warns_and_registered_noisy_data_do_not(kr270):
+    # Data from a tracker metres away, identified as if they were in the robot base frame: the
+    # fit is absurd (sigma of metres) while a free station fits the nominal robot to about the
+    # deviations' effect (mm). Registered data with 2 mm noise also give sigma > 1 mm, yet a free
+    # station explains them no better: no registration warning there.
+    m, _ = simulate_measurements(kr270, np.random.default_rng(30), n_configs=18, sigma=0.01)
+    result = identify(kr270, m, known=("base",))
+    assert result.sigma > 100.0
+    warn = [w for w in result.warnings if "registered" in w]
+    assert len(warn) == 1 and "remove --known base" in warn[0] and "\n" not in warn[0]
+    assert result.warnings[0] == warn[0]
+    registered, _ = simulate_measurements(kr270, np.random.default_rng(31), n_configs=30, sigma=2.0,
+                                          base_known=True)
+    noisy = identify(kr270, registered, known=("base",))
+    assert noisy.sigma > 1.0
+    assert not any("registered" in w for w in noisy.warnings)
+    assert not any("registered" in w for w in identify(kr270, m).warnings)

@@ -11,6 +11,7 @@ from doe.simulate import simulate, truth_document
 from identify.__main__ import main as identify_main
 from identify.compensate import CalibratedModel, TargetError, compensate, model_from_result, \
     predicted_tcp_error
+from model.errors import DataFileError
 from model.unknowns import Unknowns
 
 TARGETS = np.array([[76.7, -56.9, 89.3, 45.1, 76.0, 57.2],
@@ -197,3 +198,104 @@ def test_cli_with_an_identification_result(tmp_path, kr270, capsys):
     miss = np.linalg.norm(_tcp(truth.true_robot(), q) - _tcp(kr270, TARGETS), axis=1)
     assert np.all(miss < 4 * error)
     assert np.all(np.linalg.norm(_tcp(truth.true_robot(), TARGETS) - _tcp(kr270, TARGETS), axis=1) > 0.5)
+
+
+def _parameter(doc, name):
+    return next(p for p in doc["parameters"] if p["name"] == name)
+
+
+def _edit(doc, how):
+    doc = json.loads(json.dumps(doc))
+    how(doc)
+    return doc
+
+
+def _set(doc, name, **fields):
+    _parameter(doc, name).update(fields)
+
+
+STRICT_CASES = [
+    ("schema 2", lambda d: d.update(schema_version=2), "schema_version: expected 1, got 2"),
+    ("schema missing", lambda d: d.pop("schema_version"), "'schema_version'"),
+    ("parameter missing", lambda d: d["parameters"].remove(_parameter(d, "px2")), "parameters: missing px2"),
+    ("parameter twice", lambda d: d["parameters"].append(dict(_parameter(d, "dq3"))), "dq3 is listed twice"),
+    ("unknown parameter", lambda d: _parameter(d, "px1").update(name="px9"), "'px9' is not a parameter"),
+    ("estimate text", lambda d: _set(d, "px3", estimate="x"), "px3: estimate: expected a finite number"),
+    ("estimate NaN", lambda d: _set(d, "pz3", estimate=float("nan")), "pz3: estimate: expected a finite number"),
+    ("deviation missing", lambda d: _parameter(d, "dq4").pop("deviation"), "dq4: missing key 'deviation'"),
+    ("deviation inconsistent", lambda d: _set(d, "px2", deviation=_parameter(d, "px2")["deviation"] + 1e-3),
+     "px2: deviation"),
+    ("estimate inconsistent", lambda d: _set(d, "phiz5", estimate=_parameter(d, "phiz5")["estimate"] + 1e-6),
+     "phiz5: deviation"),
+    ("nominal not the robot's", lambda d: _set(d, "px1", nominal=351.0, estimate=351.0 + _parameter(d, "px1")[
+        "deviation"]), "px1: nominal 351.0 differs"),
+    ("tool points empty", lambda d: d.update(tool_points=[]), "tool_points: missing point(s) 1, 2, 3"),
+    ("tool point missing", lambda d: d["tool_points"].pop(1), "tool_points: missing point(s) 2"),
+    ("tool point twice", lambda d: d["tool_points"].append(dict(d["tool_points"][0])), "point 1 is listed twice"),
+    ("tool point short", lambda d: d["tool_points"][2].update(estimate=[1.0, 2.0]), "point 3: estimate"),
+    ("tool point bool", lambda d: d["tool_points"][0].update(point=True), "tool_points[0].point"),
+    ("covariance name dropped", lambda d: d["covariance"]["names"].pop(), "covariance: names"),
+    ("covariance name unknown", lambda d: d["covariance"]["names"].__setitem__(0, "S1.q"), "covariance: names"),
+    ("covariance fixed listed", lambda d: _set(d, "px1", fixed=True), "covariance: names: px1 is fixed"),
+    ("covariance station unknown", lambda d: d["stations"][0].update(id="S7"), "station S1 is not in stations"),
+    ("covariance NaN", lambda d: d["covariance"]["matrix"][0].__setitem__(0, float("nan")), "covariance: matrix"),
+    ("covariance asymmetric", lambda d: d["covariance"]["matrix"][0].__setitem__(1, 1.0), "not symmetric"),
+    ("covariance ragged", lambda d: d["covariance"]["matrix"][3].pop(), "covariance: matrix"),
+]
+
+
+@pytest.mark.parametrize("how, message", [c[1:] for c in STRICT_CASES], ids=[c[0] for c in STRICT_CASES])
+def test_a_result_that_is_not_exactly_an_identification_is_a_one_line_error(tmp_path, kr270, capsys, how,
+                                                                            message):
+    truth, good = _write_result(tmp_path, kr270)
+    doc = _edit(json.loads(good.read_text()), how)
+    bad = tmp_path / "result.json"
+    bad.write_text(json.dumps(doc))
+    targets = tmp_path / "targets.csv"
+    targets.write_text("q1,q2,q3,q4,q5,q6\n76.7,-56.9,89.3,45.1,76.0,57.2\n")
+    out = tmp_path / "out.csv"
+    status = identify_main(["compensate", str(targets), "--result", str(bad), "-o", str(out)])
+    err = capsys.readouterr().err
+    assert status == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err
+    assert lines[0].startswith(f"python -m identify compensate: error: {bad}: ") and message in lines[0], lines[0]
+    assert not out.exists()
+    with pytest.raises(DataFileError, match="result.json"):
+        model_from_result(doc)
+
+
+def test_the_strict_reader_takes_results_and_truths_and_every_parameter_order(tmp_path, kr270):
+    truth, path = _write_result(tmp_path, kr270)
+    doc = json.loads(path.read_text())
+    m = model_from_result(doc)
+    np.testing.assert_array_equal(m.deviations, truth.deviations)
+    np.testing.assert_array_equal(m.tool_points, truth.tool_points)
+    shuffled = _edit(doc, lambda d: (d["parameters"].reverse(), d["tool_points"].reverse()))
+    m2 = model_from_result(shuffled)
+    np.testing.assert_array_equal(m2.deviations, m.deviations)
+    np.testing.assert_array_equal(m2.tool_points, m.tool_points)
+    # A deviation that is estimate - nominal up to rounding of the sum (1e-13 mm) is accepted.
+    near = _edit(doc, lambda d: _set(d, "px2", deviation=_parameter(d, "px2")["deviation"] + 1e-13))
+    assert model_from_result(near).deviations[kr270.parameter_index("px2")] == pytest.approx(
+        truth.deviations[kr270.parameter_index("px2")], abs=1e-12)
+
+
+def test_targets_with_a_bom_are_read_and_radian_targets_warn(tmp_path, kr270, capsys):
+    truth, result = _write_result(tmp_path, kr270)
+    targets = tmp_path / "targets.csv"
+    targets.write_text("q1,q2,q3,q4,q5,q6\n" + "".join(",".join(str(v) for v in q) + "\n" for q in TARGETS),
+                       encoding="utf-8-sig")
+    assert targets.read_bytes().startswith(b"\xef\xbb\xbf")
+    out = tmp_path / "out.csv"
+    assert identify_main(["compensate", str(targets), "--result", str(result), "-o", str(out)]) == 0
+    assert "warning" not in capsys.readouterr().err
+    q = np.array([[float(v) for v in line.split(",")[:6]] for line in out.read_text().splitlines()[1:]])
+    np.testing.assert_allclose(_tcp(truth.true_robot(), q), _tcp(kr270, TARGETS), atol=1e-5)
+    # The same targets in radians: compensated as given (they are legal joints), with a warning line.
+    radians = np.radians(TARGETS[:2])
+    targets.write_text("q1,q2,q3,q4,q5,q6\n" + "".join(",".join(str(v) for v in q) + "\n" for q in radians))
+    identify_main(["compensate", str(targets), "--result", str(result), "-o", str(out)])
+    warn = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warn) == 1 and warn[0].startswith("python -m identify compensate: warning: ")
+    assert str(targets) in warn[0] and "radians" in warn[0]

@@ -136,3 +136,44 @@ def test_cli_errors_exit_2_one_line_no_report(tmp_path, capsys, plan_text, flags
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and message in err, err
     assert not report.exists()
+
+
+def test_cli_unidentifiable_plan_names_the_file_and_the_dependent_combination(tmp_path, capsys):
+    # planar2r with q2 = 0 at every pose: the tool sits at (px1 + px2)(cos q1, sin q1), so only
+    # px1 + px2 is seen and px1 - px2 leaves every measurement unchanged (null vector (1, -1)/sqrt 2).
+    plan = tmp_path / "straight.csv"
+    plan.write_text("pose,q1,q2,repeats\n1,0,0,2\n2,30,0,1\n3,60,0,1\n")
+    report = tmp_path / "evaluate.json"
+    assert doe_main(["evaluate", str(plan), "--robot", "planar2r", "--report", str(report)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    assert f"{plan} (4 measurements, 3 poses) cannot identify px1, px2:" in err
+    assert "[+1.00*px1 -1.00*px2]" in err
+    assert not report.exists()
+    # The same plan identifies the sum once px2 is held.
+    assert doe_main(["evaluate", str(plan), "--robot", "planar2r", "--fix", "px2"]) == 0
+
+
+def test_unidentifiable_plan_error_counts_equations_and_lists_the_unknowns():
+    from doe.evaluate import unidentifiable_plan_error
+    from model.errors import IdentifiabilityError
+
+    robot = model.load_robot("kr270")
+    plan = Plan(KR_PLAN.q[:3], np.array([2, 1, 1]))
+    e = unidentifiable_plan_error(robot, plan, source="few.csv")
+    msg = str(e)
+    # 3 distinct poses x 3 points x 3 coordinates = 27 equations for 18 + 6 + 9 = 33 unknowns.
+    assert msg.startswith("few.csv (4 measurements, 3 poses: 27 distinct equations for 33 unknowns) "
+                          "cannot identify ")
+    assert "px1" in e.names and "\n" not in msg
+    with pytest.raises(IdentifiabilityError, match=r"^few\.csv \(4 measurements.*cannot identify"):
+        evaluate(robot, plan, source="few.csv")
+
+
+def test_cli_plan_in_radians_warns(tmp_path, capsys):
+    plan = tmp_path / "plan.csv"
+    plan.write_text(plan_to_csv(Plan(np.radians(KR_PLAN.q), KR_PLAN.repeats)))
+    assert doe_main(["evaluate", str(plan)]) == 0
+    warn = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warn) == 1 and warn[0].startswith("python -m doe evaluate: warning: ")
+    assert str(plan) in warn[0] and "radians" in warn[0]

@@ -186,3 +186,65 @@ def test_cli_plan_out_of_limits_names_the_pose(tmp_path, capsys):
     assert doe_main(["simulate", str(plan_path), "-o", str(out)]) == 2
     err = capsys.readouterr().err
     assert "pose A" in err and "limits" in err and not out.exists()
+
+
+@pytest.mark.parametrize("outputs, message", [
+    (("m.csv", "m.csv"), "-o {d}/m.csv and --truth {d}/m.csv name the same file"),
+    (("m.csv", "./sub/../m.csv"), "name the same file"),
+    (("m.csv", "adir"), "--truth {d}/adir: is a directory"),
+    (("adir", "t.json"), "-o {d}/adir: is a directory"),
+    (("plan.csv", "t.json"), "-o {d}/plan.csv: is the plan being read"),
+])
+def test_cli_output_paths_are_checked_before_anything_is_written(tmp_path, capsys, outputs, message):
+    plan_path = tmp_path / "plan.csv"
+    plan_path.write_text(plan_to_csv(KR_PLAN))
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "sub").mkdir()
+    before = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
+    out, truth = (f"{tmp_path}/{name}" for name in outputs)
+    status = doe_main(["simulate", str(plan_path), "-o", out, "--truth", truth])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert len(err.strip().splitlines()) == 1 and message.format(d=tmp_path) in err, err
+    assert {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()} == before
+    assert plan_path.read_text() == plan_to_csv(KR_PLAN)
+    assert list((tmp_path / "adir").iterdir()) == []
+
+
+def test_cli_a_failing_truth_write_removes_the_measurement_file_it_created(tmp_path, capsys, monkeypatch):
+    import doe.simulate_command as command
+    from model.errors import UserError
+
+    plan_path = tmp_path / "plan.csv"
+    plan_path.write_text(plan_to_csv(KR_PLAN))
+    out, truth = tmp_path / "meas.csv", tmp_path / "t.json"
+    real = command.write_text_atomic
+
+    def failing(path, text):
+        if str(path) == str(truth):
+            raise UserError(f"{path}: cannot write (disk full)")
+        real(path, text)
+
+    monkeypatch.setattr(command, "write_text_atomic", failing)
+    status = doe_main(["simulate", str(plan_path), "-o", str(out), "--truth", str(truth)])
+    err = capsys.readouterr().err
+    assert status == 2 and len(err.strip().splitlines()) == 1 and "disk full" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.csv"]
+    # Both written when nothing fails.
+    monkeypatch.setattr(command, "write_text_atomic", real)
+    assert doe_main(["simulate", str(plan_path), "-o", str(out), "--truth", str(truth)]) == 0
+    assert out.exists() and json.loads(truth.read_text())["schema_version"] == 1
+
+
+def test_cli_plan_in_radians_warns_on_stderr_and_still_simulates(tmp_path, capsys):
+    plan_path = tmp_path / "plan.csv"
+    plan_path.write_text(plan_to_csv(Plan(np.radians(KR_PLAN.q), KR_PLAN.repeats)))
+    out = tmp_path / "meas.csv"
+    assert doe_main(["simulate", str(plan_path), "-o", str(out)]) == 0
+    warn = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warn) == 1 and warn[0].startswith("python -m doe simulate: warning: ")
+    assert str(plan_path) in warn[0] and "radians" in warn[0] and out.exists()
+    # Degrees (the same plan): no warning.
+    plan_path.write_text(plan_to_csv(KR_PLAN))
+    assert doe_main(["simulate", str(plan_path), "-o", str(out)]) == 0
+    assert "warning" not in capsys.readouterr().err

@@ -1,28 +1,23 @@
 """Timing of identification: 18 x 3 and 10,000 x 3 configurations x points, in-process and whole command.
 
 Targets (issue 3): under 0.05 s (18 configurations) and under 3 s (10,000) in-process.
-Run after installing: ``python benchmarks/identify.py [--repeats R]``. (This file is named like
-the ``identify`` package; it re-runs itself with ``python -P`` so that its own directory does not
-shadow the package.)
+Run after installing: ``python benchmarks/identification.py [--repeats R]``. (Named unlike any
+package: a script's folder comes first on ``sys.path``.)
 """
 
+import argparse
 import os
+import subprocess
 import sys
+import tempfile
+import time
+from pathlib import Path
 
-if __name__ == "__main__" and not sys.flags.safe_path:
-    os.execv(sys.executable, [sys.executable, "-P", *sys.argv])
+import numpy as np
 
-import argparse  # noqa: E402
-import subprocess  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from doe.simulate import simulate  # noqa: E402
-from identify import identify, measurements_to_csv  # noqa: E402
-from model import load_robot  # noqa: E402
+from doe.simulate import simulate
+from identify import identify, measurements_to_csv
+from model import load_robot
 
 
 def feasible_configurations(robot, n, rng):
