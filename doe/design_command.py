@@ -29,7 +29,9 @@ def summary_lines(result):
     lines = [
         f"robot {space.robot.name}: {len(result.unknowns)} unknowns ({', '.join(groups)}); "
         f"test pose(s) {tp} deg; sigma {result.sigma:g} mm",
-        f"candidates: {result.candidates} poses within the joint limits and the work cell",
+        f"candidates: {result.candidates} poses within the joint limits"
+        + (" with every reference point in the work-cell box" if space.robot.workcell is not None
+           else " (no work-cell box)"),
         f"relaxed design ({result.criterion}): certified efficiency {result.efficiency:.6f} "
         f"({rd.status}, {rd.solver}, {rd.rounds} conic round(s), support {rd.support.size}, "
         f"{rd.time_s:.2f} s)",
@@ -46,7 +48,9 @@ def summary_lines(result):
         f"rho0 = {result.rho0:.6g} mm ({rel:+.2f}% against the bound; {refine})",
         f"comparison: random plans {result.random_rho0:.6g} mm (median of 100), "
         f"D-optimal plan {result.d_optimal_rho0:.6g} mm",
-        "plan criteria: " + ", ".join(f"{k} {v:.6g}" for k, v in result.plan_criteria.items()),
+        "plan criteria (pi block of M^-1, SPEC units, sigma = 1): D = log det {D:.6g}, A = trace {A:.6g}, "
+        "E = largest eigenvalue {E:.6g}; condition number of the column-scaled M {condition:.4g}"
+        .format(**result.plan_criteria),
     ]
     for m in result.messages:
         lines.append(f"note: {m}")

@@ -120,6 +120,7 @@ class DesignSpace:
         self._criteria = {}
         self._relaxed = {}
         self.messages = []
+        self.m_min, self.m_reason = minimum_poses(robot, unknowns)
 
     @property
     def K(self):
@@ -208,7 +209,8 @@ class DesignSpace:
         return float(np.median(self.sigma * np.sqrt(phi)))
 
     def plan_criteria(self, plan):
-        """D, A, E (SPEC units, per sigma^2 = 1) and condition number of a plan."""
+        """D, A, E of the pi block of M^-1 (SPEC units, sigma = 1) and the condition number of the
+        column-scaled M of a plan."""
         F = _rows_scaled(self.robot, plan.q, self.unknowns, self.scale)
         M = np.einsum("i,ira,irb->ab", plan.repeats.astype(float), F, F)
         return {"D": float(self.criterion("D").spec_value(M)),
@@ -279,9 +281,7 @@ def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, s
                             "point outside the work-cell box")
     if poses is not None and poses > q.shape[0]:
         raise UserError(f"--poses {poses} exceeds the {q.shape[0]} candidate poses")
-    space = DesignSpace(robot, unknowns, q, tp, sigma, seed=seed)
-    space.m_min, space.m_reason = m_min, reason
-    return space
+    return DesignSpace(robot, unknowns, q, tp, sigma, seed=seed)
 
 
 def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, candidates=10000,
