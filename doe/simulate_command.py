@@ -61,24 +61,29 @@ def _same_file(a, b):
 
 
 def write_outputs(files):
-    """Write every ``(path, text)`` whole, or leave none that this call created.
+    """Write every ``(path, text)`` whole, or leave the files as they were before the call.
 
     Each file is written by :func:`model.cli_support.write_text_atomic`; when a
-    later one fails, the files written before it that did not exist before the
-    call are removed again (a file that existed is left as written).
+    later one fails, the files written before it are put back: removed when
+    this call created them, else rewritten with their previous content.
     """
-    created = []
+    written = []
     try:
         for path, text in files:
-            existed = os.path.lexists(path)
+            previous = None
+            if os.path.isfile(path):
+                with open(path, newline="") as f:
+                    previous = f.read()
             write_text_atomic(path, text)
-            if not existed:
-                created.append(path)
+            written.append((path, previous))
     except BaseException:
-        for path in created:
+        for path, previous in reversed(written):
             try:
-                os.unlink(path)
-            except OSError:
+                if previous is None:
+                    os.unlink(path)
+                else:
+                    write_text_atomic(path, previous)
+            except (OSError, UserError):
                 pass
         raise
 

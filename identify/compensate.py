@@ -119,9 +119,20 @@ def _document_key(document, key, path):
 
 def _number(value, key, path):
     """``value`` as a float when it is a finite JSON number, else a DataFileError naming ``key``."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-        raise DataFileError(path, f"{key}: expected a finite number, got {value!r}")
-    return float(value)
+    if not isinstance(value, bool) and isinstance(value, (int, float)):
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond the float range
+            number = np.inf
+        if np.isfinite(number):
+            return number
+    raise DataFileError(path, f"{key}: expected a finite number, got {_short(value)}")
+
+
+def _short(value, width=40):
+    """``repr(value)`` cut to ``width`` characters, for one-line messages."""
+    text = repr(value)
+    return text if len(text) <= width else text[:width - 3] + "..."
 
 
 def _list(value, key, path, what):
@@ -132,7 +143,7 @@ def _list(value, key, path, what):
 
 def _entry(item, key, path, fields):
     if not isinstance(item, dict):
-        raise DataFileError(path, f"{key}: expected an object with {', '.join(fields)}, got {item!r}")
+        raise DataFileError(path, f"{key}: expected an object with {', '.join(fields)}, got {_short(item)}")
     for field in fields:
         if field not in item:
             raise DataFileError(path, f"{key}: missing key {field!r}")
@@ -152,7 +163,7 @@ def _parameters(robot, parameters, path, rtol):
         _entry(item, f"parameters[{i}]", path, ("name",))
         name = item["name"]
         if not isinstance(name, str) or name not in robot.parameter_names:
-            raise DataFileError(path, f"parameters[{i}].name: {name!r} is not a parameter of robot {robot.name} "
+            raise DataFileError(path, f"parameters[{i}].name: {_short(name)} is not a parameter of robot {robot.name} "
                                       f"({', '.join(robot.parameter_names)})")
         k = robot.parameter_index(name)
         if np.isfinite(deviations[k]):
@@ -171,7 +182,7 @@ def _parameters(robot, parameters, path, rtol):
         deviations[k] = deviation
         if "fixed" in item:
             if not isinstance(item["fixed"], bool):
-                raise DataFileError(path, f"{key}: fixed: expected true or false, got {item['fixed']!r}")
+                raise DataFileError(path, f"{key}: fixed: expected true or false, got {_short(item['fixed'])}")
             fixed[name] = item["fixed"]
     missing = [n for n, d in zip(robot.parameter_names, deviations) if not np.isfinite(d)]
     if missing:
@@ -188,13 +199,14 @@ def _tool_points(robot, tool_points, path):
         _entry(item, f"tool_points[{i}]", path, ("point", "estimate"))
         j = item["point"]
         if isinstance(j, bool) or not isinstance(j, int) or not 1 <= j <= robot.n_points:
-            raise DataFileError(path, f"tool_points[{i}].point: {j!r} is not a reference point of robot "
+            raise DataFileError(path, f"tool_points[{i}].point: {_short(j)} is not a reference point of robot "
                                       f"{robot.name} (1..{robot.n_points})")
         if np.all(np.isfinite(points[j - 1])):
             raise DataFileError(path, f"tool_points: point {j} is listed twice")
         xyz = item["estimate"]
         if not isinstance(xyz, list) or len(xyz) != 3:
-            raise DataFileError(path, f"tool_points: point {j}: estimate: expected [x, y, z] in mm, got {xyz!r}")
+            raise DataFileError(path, f"tool_points: point {j}: estimate: expected [x, y, z] in mm, "
+                                      f"got {_short(xyz)}")
         points[j - 1] = [_number(v, f"tool_points: point {j}: estimate", path) for v in xyz]
         if "known" in item:
             known[j] = item["known"]
@@ -213,7 +225,7 @@ def _station_flags(document, path):
     for i, item in enumerate(_list(document["stations"], "stations", path, "{id, translation, rotation, ...}")):
         _entry(item, f"stations[{i}]", path, ("id",))
         if not isinstance(item["id"], str) or item["id"] in out:
-            raise DataFileError(path, f"stations[{i}].id: {item['id']!r} is not a new station id")
+            raise DataFileError(path, f"stations[{i}].id: {_short(item['id'])} is not a new station id")
         out[item["id"]] = item.get("known")
     return out
 
@@ -252,7 +264,7 @@ def model_from_result(document, path="result.json", *, rtol=1e-9, symmetry_rtol=
         raise DataFileError(path, "expected a JSON object (result.json)")
     version = _document_key(document, "schema_version", path)
     if isinstance(version, bool) or version != 1:
-        raise DataFileError(path, f"schema_version: expected 1, got {version!r}")
+        raise DataFileError(path, f"schema_version: expected 1, got {_short(version)}")
     robot = robot_from_dict(_document_key(document, "robot", path), source=f"{path}: robot")
     deviations, fixed = _parameters(robot, _document_key(document, "parameters", path), path, rtol)
     tool_points, point_known = _tool_points(robot, _document_key(document, "tool_points", path), path)
@@ -263,7 +275,7 @@ def model_from_result(document, path="result.json", *, rtol=1e-9, symmetry_rtol=
         names = _list(block["names"], "covariance: names", path, "unknown names")
         for n in names:
             if not isinstance(n, str):
-                raise DataFileError(path, f"covariance: names: {n!r} is not an unknown name")
+                raise DataFileError(path, f"covariance: names: {_short(n)} is not an unknown name")
         if len(set(names)) != len(names):
             twice = next(n for n in names if names.count(n) > 1)
             raise DataFileError(path, f"covariance: names: {twice} is listed twice")

@@ -29,7 +29,7 @@ def read_result(path):
     if not path.is_file():
         raise DataFileError(path, "no such result file; run python -m identify first")
     try:
-        document = json.loads(path.read_text())
+        document = json.loads(path.read_text(encoding="utf-8-sig"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise DataFileError(path, f"not a readable JSON result ({e})") from None
     model = model_from_result(document, str(path))

@@ -9,11 +9,12 @@ r"""``identify()``: robot parameters, tracker stations and tool points from meas
 1. initial guess from the data alone (:mod:`identify.initial_guess`);
 2. identifiability: full column rank of the column-scaled Jacobian, else an
    :class:`~model.errors.IdentifiabilityError` naming the combination;
-3. "before": the nominal robot with best-fit stations and tool points;
+3. "before": the nominal robot with best-fit stations and tool points
+   (``before=False`` skips it, for Monte-Carlo loops);
 4. the full fit, joint Gauss-Newton/Levenberg-Marquardt or the paper's
    two-step alternation (:mod:`identify.least_squares`);
 5. uncertainty (:mod:`identify.uncertainty`) and residuals
-   (:mod:`identify.residuals`), optionally a parametric bootstrap
+   (:mod:`identify.residuals`, unless ``residual_analysis=False``), optionally a parametric bootstrap
    (:mod:`identify.sampling`).
 """
 

@@ -49,9 +49,11 @@ class IdentificationResult:
     method : str
         ``"joint"`` or ``"two-step"``.
     residuals : dict str -> ResidualAnalysis
-        ``"before"`` (nominal robot, best-fit stations and tool points) and ``"after"``.
+        ``"before"`` (nominal robot, best-fit stations and tool points) and ``"after"``;
+        without ``"before"`` when identified with ``before=False``, empty with
+        ``residual_analysis=False``.
     before_iterations : int
-        Iterations of the "before" fit.
+        Iterations of the "before" fit (0 when skipped).
     step_iterations : tuple (int, int)
         Two-step: block steps of step 1 and step 2 taken.
     condition : float

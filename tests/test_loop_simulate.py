@@ -234,6 +234,13 @@ def test_cli_a_failing_truth_write_removes_the_measurement_file_it_created(tmp_p
     monkeypatch.setattr(command, "write_text_atomic", real)
     assert doe_main(["simulate", str(plan_path), "-o", str(out), "--truth", str(truth)]) == 0
     assert out.exists() and json.loads(truth.read_text())["schema_version"] == 1
+    # A failing rerun with another seed leaves the previous pair as it was (not a new CSV beside
+    # the old truth).
+    pair = (out.read_text(), truth.read_text())
+    monkeypatch.setattr(command, "write_text_atomic", failing)
+    assert doe_main(["simulate", str(plan_path), "-o", str(out), "--truth", str(truth), "--seed", "5"]) == 2
+    assert (out.read_text(), truth.read_text()) == pair
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["meas.csv", "plan.csv", "t.json"]
 
 
 def test_cli_plan_in_radians_warns_on_stderr_and_still_simulates(tmp_path, capsys):
