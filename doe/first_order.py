@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .blas import single_threaded_blas
 from .criteria import information
 
 __all__ = ["FirstOrderDesign", "multiplicative_design"]
@@ -63,6 +64,11 @@ def multiplicative_design(F, criterion, *, weights=None, iterations=100, target_
     -------
     FirstOrderDesign
     """
+    with single_threaded_blas():
+        return _multiplicative(F, criterion, weights, iterations, target_efficiency, drop_below, check_every)
+
+
+def _multiplicative(F, criterion, weights, iterations, target_efficiency, drop_below, check_every):
     F = np.asarray(F, dtype=float)
     K = F.shape[0]
     w = np.full(K, 1.0 / K) if weights is None else np.asarray(weights, dtype=float).copy()

@@ -20,6 +20,7 @@ import numpy as np
 from model.errors import IdentifiabilityError, UserError
 from model.unknowns import Unknowns
 
+from .blas import single_threaded_blas
 from .candidates import feasible, generate_candidates
 from .criteria import CRITERIA, condition_number, information, make_criterion
 from .information import measurement_rows, plan_rho0, test_pose_rows
@@ -322,6 +323,13 @@ def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, c
     -------
     DesignResult
     """
+    with single_threaded_blas():
+        return _design(robot, test_poses, measurements, poses, sigma, candidates, seed, known, fix,
+                       criterion, refine, random_plans)
+
+
+def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, known, fix, criterion,
+            refine, random_plans):
     t0 = time.perf_counter()
     space = build_design_space(robot, test_poses=test_poses, measurements=measurements, poses=poses,
                                sigma=sigma, candidates=candidates, seed=seed, known=known, fix=fix,
@@ -381,10 +389,11 @@ def tradeoff(result, m_values=None, refine=True):
     if m_values is None:
         m_values = tradeoff_poses(N, space.m_min)
     rows = []
-    for m in m_values:
-        plan, _, _ = space.plan(result.criterion, N, m, refine=refine)
-        rows.append({"poses": int(m), "repeats": [int(r) for r in plan.repeats],
-                     "rho0": space.rho0(plan.q, plan.repeats), "bound": result.bound})
+    with single_threaded_blas():
+        for m in m_values:
+            plan, _, _ = space.plan(result.criterion, N, m, refine=refine)
+            rows.append({"poses": int(m), "repeats": [int(r) for r in plan.repeats],
+                         "rho0": space.rho0(plan.q, plan.repeats), "bound": result.bound})
     return rows
 
 
@@ -414,7 +423,8 @@ def smallest_measurements(result, target_rho0, poses=None, refine=True, max_meas
 
     def rho0_of(n):
         if n not in cache:
-            plan, _, _ = space.plan(result.criterion, n, poses, refine=refine)
+            with single_threaded_blas():
+                plan, _, _ = space.plan(result.criterion, n, poses, refine=refine)
             cache[n] = (plan, space.rho0(plan.q, plan.repeats))
         return cache[n][1]
 
