@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .blas import single_threaded_blas
 from .criteria import DCriterion, ECriterion, LCriterion, information
 from .first_order import multiplicative_design
 
@@ -327,6 +328,15 @@ def solve_relaxation(F, criterion, *, method="conic", target_efficiency=0.999, w
     """
     if method not in ("conic", "first-order"):
         raise ValueError(f"method {method!r}: expected 'conic' or 'first-order'")
+    with single_threaded_blas():
+        return _solve(F, criterion, method, target_efficiency, working_size, add_per_round, max_rounds,
+                      first_order_iterations, first_order_drop, shortlist, shortlist_iterations,
+                      stall_tolerance, formulation, attempts)
+
+
+def _solve(F, criterion, method, target_efficiency, working_size, add_per_round, max_rounds,
+           first_order_iterations, first_order_drop, shortlist, shortlist_iterations, stall_tolerance,
+           formulation, attempts):
     t_start = time.perf_counter()
     timings = {"first_order": 0.0, "conic": 0.0, "certificate": 0.0}
     F = np.asarray(F, dtype=float)
