@@ -204,9 +204,11 @@ class DesignSpace:
         rng = np.random.default_rng(seed)
         replace = self.K < N
         idx = np.stack([rng.choice(self.K, size=N, replace=replace) for _ in range(n_plans)])
-        F = self.F[idx]                                            # (plans, N, rows, n)
-        M = np.einsum("pira,pirb->pab", F, F)
-        phi = self.criterion("test-pose").value(M)
+        crit = self.criterion("test-pose")
+        phi = np.empty(n_plans)
+        for start in range(0, n_plans, 10):                       # bounded memory for large N
+            F = self.F[idx[start:start + 10]]                      # (plans, N, rows, n)
+            phi[start:start + 10] = crit.value(np.einsum("pira,pirb->pab", F, F))
         return float(np.median(self.sigma * np.sqrt(phi)))
 
     def plan_criteria(self, plan):

@@ -18,9 +18,10 @@ matrix bounded by the Schur complement, largest ``t`` with
 matrix product, one cone constraint with ``axis``).
 
 :func:`solve_relaxation` ranks all candidates with the multiplicative
-algorithm, solves the conic problem on a working set, checks the equivalence
-theorem on *all* candidates, adds the violators and solves again until the
-certified efficiency reaches its target. Solver failures (status, exceptions)
+algorithm (on all of them, then longer on a shortlist), solves the conic
+problem on a working set, checks the equivalence theorem on *all*
+candidates, adds the violators and solves again until the certified
+efficiency reaches its target. Solver failures (status, exceptions)
 fall back to other settings, then SCS, then the first-order design; the
 certificate is computed and reported in every case.
 """
@@ -422,8 +423,10 @@ def _solve(F, criterion, method, target_efficiency, working_size, add_per_round,
             outside = np.setdiff1d(np.flatnonzero(d > float(criterion.reference(M))), working)
             if outside.size == 0:
                 # No violator outside the working set: the remaining gap is the solver's accuracy.
-                messages.append(f"round {rounds}: efficiency {eff:.6f} with no violating candidate "
-                                "outside the working set")
+                what = "conic solution" if method == "conic" else "first-order design"
+                messages.append(f"round {rounds}: {what} certified at efficiency {eff:.6f}, below the "
+                                f"target {target_efficiency}, with no violating candidate left outside its "
+                                "working set")
                 break
             add = outside[np.argsort(-d[outside])[:add_per_round]]
             # Column generation with deletion: the support, the largest violators, and the
