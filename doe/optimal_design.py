@@ -183,6 +183,10 @@ class DesignSpace:
         The exact designs of the first ``refine_starts`` starts are refined (local optima of the
         refinement depend on where it starts) and the best refined one is kept.
         """
+        with single_threaded_blas():
+            return self._plan(name, N, poses, refine, refine_starts)
+
+    def _plan(self, name, N, poses, refine, refine_starts):
         designs = self.exact(name, N, poses, all_starts=True)
         crit = self.criterion(name)
         best = None
