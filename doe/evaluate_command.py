@@ -50,18 +50,12 @@ def run(args):
     from model.unknowns import parse_known
 
     from .evaluate import ProgressBar, evaluate
-    from .plan import read_plan
+    from .plan import check_plan, read_plan
     from .simulate import DEFAULT_DEVIATION_STD
-    from .simulate_command import warn_radians
 
     robot = load_robot(args.robot)
     plan = read_plan(args.plan, robot)
-    warn_radians(plan, robot, args.plan, "python -m doe evaluate")
-    inside = robot.within_limits(plan.q)
-    if not np.all(inside):
-        k = int(np.flatnonzero(~inside)[0])
-        pid = plan.pose_ids[k] if plan.pose_ids else str(k + 1)
-        raise UserError(f"{args.plan}: pose {pid} is outside the joint limits of robot {robot.name}")
+    check_plan(plan, robot, args.plan, "python -m doe evaluate")
     known = robot.known if args.known is None else parse_known(args.known)
     fix = parse_names(args.fix)
     for name in fix:

@@ -2,14 +2,15 @@
 
 import csv
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from model.errors import DataFileError
+from model.errors import DataFileError, UserError
 
-__all__ = ["Plan", "read_plan", "plan_to_csv"]
+__all__ = ["Plan", "read_plan", "plan_to_csv", "check_plan"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,3 +91,19 @@ def plan_to_csv(plan):
     for pid, qi, k in zip(ids, plan.q, plan.repeats):
         lines.append(",".join([pid] + [f"{v:.6f}" for v in qi] + [str(int(k))]))
     return "\n".join(lines) + "\n"
+
+
+def check_plan(plan, robot, path, prog):
+    """Checks a command makes on a plan it was given: every pose within the joint limits
+    (else a one-line error naming the pose), and a stderr warning when the joint values
+    look like radians (as identify warns for measurements)."""
+    from identify.measurements import radians_message
+
+    message = radians_message(plan.q, robot, str(path))
+    if message:
+        print(f"{prog}: warning: {message}", file=sys.stderr)
+    inside = robot.within_limits(plan.q)
+    if not np.all(inside):
+        k = int(np.flatnonzero(~inside)[0])
+        pid = plan.pose_ids[k] if plan.pose_ids else str(k + 1)
+        raise UserError(f"{path}: pose {pid} is outside the joint limits of robot {robot.name}")

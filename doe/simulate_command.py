@@ -2,7 +2,6 @@
 
 import json
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +9,7 @@ import numpy as np
 from model.cli_support import write_text_atomic
 from model.errors import UserError
 
-__all__ = ["run", "parse_number_list", "check_output_paths", "write_outputs", "warn_radians"]
+__all__ = ["run", "parse_number_list", "check_output_paths", "write_outputs"]
 
 
 def parse_number_list(text, count, flag, what):
@@ -22,15 +21,6 @@ def parse_number_list(text, count, flag, what):
     if len(values) != count or not all(np.isfinite(v) and v >= 0 for v in values):
         raise UserError(f"{flag} {text!r}: expected {what}")
     return values
-
-
-def warn_radians(plan, robot, path, prog):
-    """One stderr line when the plan's joint values look like radians (as identify warns for data)."""
-    from identify.measurements import radians_message
-
-    message = radians_message(plan.q, robot, str(path))
-    if message:
-        print(f"{prog}: warning: {message}", file=sys.stderr)
 
 
 def check_output_paths(plan, output, truth=None):
@@ -91,18 +81,13 @@ def write_outputs(files):
 def run(args):
     from model import load_robot
 
-    from .plan import read_plan
+    from .plan import check_plan, read_plan
     from .simulate import DEFAULT_DEVIATION_STD, simulate, truth_document
     from identify.measurements import measurements_to_csv
 
     robot = load_robot(args.robot)
     plan = read_plan(args.plan, robot)
-    warn_radians(plan, robot, args.plan, "python -m doe simulate")
-    inside = robot.within_limits(plan.q)
-    if not np.all(inside):
-        k = int(np.flatnonzero(~inside)[0])
-        pid = plan.pose_ids[k] if plan.pose_ids else str(k + 1)
-        raise UserError(f"{args.plan}: pose {pid} is outside the joint limits of robot {robot.name}")
+    check_plan(plan, robot, args.plan, "python -m doe simulate")
     tracker = None
     if args.tracker_noise is not None:
         tracker = parse_number_list(args.tracker_noise, 3, "--tracker-noise",
