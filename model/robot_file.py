@@ -36,7 +36,6 @@ def load_robot(name_or_path):
     -------
     Robot
     """
-    from .robot import Robot  # noqa: F401  (import cycle: robot imports this module)
 
     text_name = str(name_or_path)
     if text_name in BUILT_IN_ROBOTS:

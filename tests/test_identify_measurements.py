@@ -76,7 +76,7 @@ def test_round_trip_through_csv_keeps_every_value(tmp_path, kr270):
 @pytest.mark.parametrize("row, line, message", [
     (f"a,{Q_A},1,nan,2,3,S1", 3, r"x is 'nan'.*finite"),
     (f"a,{Q_A},1,1,inf,3,S1", 3, r"y is 'inf'.*finite"),
-    (f"a,10,-60,abc,5,30,0,1,1,2,3,S1", 3, r"q3 'abc' is not a number"),
+    ("a,10,-60,abc,5,30,0,1,1,2,3,S1", 3, r"q3 'abc' is not a number"),
     (f"a,{Q_A},1,1,2,,S1", 3, r"z '' is not a number"),
     (f"a,{Q_A},4,1,2,3,S1", 3, r"unknown point index 4.*3 tool point"),
     (f"a,{Q_A},0,1,2,3,S1", 3, r"unknown point index 0"),
