@@ -1,6 +1,7 @@
 """``python -m doe design``: choose the measurement poses (SPEC, Commands; ``design.json``)."""
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +71,7 @@ def tradeoff_lines(rows, N):
 
 
 def run(args):
+    from identify.measurements import radians_message
     from model import load_robot
     from model.unknowns import parse_known
 
@@ -86,8 +88,13 @@ def run(args):
     fix = parse_names(args.fix)
     for name in fix:
         robot.parameter_index(name)
+    candidates_source = None
     if args.candidates_file:
         candidates = read_candidates(args.candidates_file, robot)
+        candidates_source = str(args.candidates_file)
+        radians = radians_message(candidates, robot, candidates_source)
+        if radians:
+            print(f"python -m doe design: warning: {radians}", file=sys.stderr)
     else:
         if args.candidates < 1:
             raise UserError(f"--candidates {args.candidates}: expected a positive number of poses")
@@ -106,7 +113,7 @@ def run(args):
 
     result = design(robot, test_poses=test_poses, measurements=args.measurements, poses=args.poses,
                     sigma=args.sigma, candidates=candidates, seed=args.seed, known=known, fix=fix,
-                    criterion=args.criterion)
+                    criterion=args.criterion, candidates_source=candidates_source)
     doc = design_document(result)
     for line in summary_lines(result):
         print(line)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model.errors import IdentifiabilityError, RobocalError, UserError
+from model.errors import IdentifiabilityError, RobocalError
 from model.unknowns import Unknowns
 
 from .information import plan_rho0
@@ -284,7 +284,7 @@ def evaluate(robot, plan, *, test_poses=None, sigma=0.01, known=None, fix=(), tr
     UserError
         A test pose out of limits or near a singularity (it could not be compensated).
     """
-    from identify.compensate import CalibratedModel, TargetError, compensate, generic_rank
+    from .correctable import check_test_poses
 
     if not isinstance(plan, Plan):
         q = robot.check_joints(plan)
@@ -297,12 +297,7 @@ def evaluate(robot, plan, *, test_poses=None, sigma=0.01, known=None, fix=(), tr
     rho0 = predicted_rho0(robot, plan, q0, sigma, known=known, fix=fix, stations=stations)
     if not np.isfinite(rho0):
         raise unidentifiable_plan_error(robot, plan, known=known, fix=fix, stations=stations, source=source)
-    position_only = generic_rank(robot, False) < 6
-    try:  # the test poses must be correctable: within limits, away from singularities
-        compensate(CalibratedModel(robot, np.zeros(len(robot.parameter_names)), robot.tool_points),
-                   q0, position_only=position_only)
-    except TargetError as e:
-        raise UserError(f"test pose {e.row + 1}: {e.message}") from None
+    position_only = check_test_poses(robot, q0)   # correctable: within limits, away from singularities
     if trials <= 0:
         return EvaluationResult(rho0=rho0, position_only=position_only)
     start = time.perf_counter()

@@ -9,16 +9,28 @@ iteration costs one information matrix and one product of the stacked rows
 with a small matrix, so it runs on 10^5 candidates; it is used to rank the
 candidates (which ones can carry weight) before the conic solve, and as the
 fallback design when the conic solver fails.
+
+A singular information matrix never ends the algorithm with a linear-algebra
+error: a singular start is replaced by the uniform design on the candidates
+given, an update that makes M singular (weights dropped) is undone and the
+last regular design returned, and candidates whose uniform design is singular
+raise :class:`SingularDesignError` (a user error naming the cause).
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from model.errors import IdentifiabilityError
+
 from .blas import single_threaded_blas
 from .criteria import information
 
-__all__ = ["FirstOrderDesign", "multiplicative_design"]
+__all__ = ["FirstOrderDesign", "SingularDesignError", "multiplicative_design"]
+
+
+class SingularDesignError(IdentifiabilityError):
+    """The candidates given cannot make the information matrix regular (not even uniformly weighted)."""
 
 
 @dataclass
@@ -63,9 +75,32 @@ def multiplicative_design(F, criterion, *, weights=None, iterations=100, target_
     Returns
     -------
     FirstOrderDesign
+
+    Raises
+    ------
+    SingularDesignError
+        When the uniform design on the K candidates has a singular information
+        matrix (no design on them has a regular one).
     """
     with single_threaded_blas():
         return _multiplicative(F, criterion, weights, iterations, target_efficiency, drop_below, check_every)
+
+
+def _regular(criterion, M, F=None):
+    """Sensitivities of F at M (True without F), or None when M is singular.
+
+    Singular: a non-finite criterion value or non-finite sensitivities (or a
+    linear-algebra error computing them).
+    """
+    try:
+        if not np.all(np.isfinite(criterion.value(M))):
+            return None
+        if F is None:
+            return True
+        d = criterion.sensitivities(M, F)
+    except np.linalg.LinAlgError:
+        return None
+    return d if np.all(np.isfinite(d)) else None
 
 
 def _multiplicative(F, criterion, weights, iterations, target_efficiency, drop_below, check_every):
@@ -73,20 +108,35 @@ def _multiplicative(F, criterion, weights, iterations, target_efficiency, drop_b
     K = F.shape[0]
     w = np.full(K, 1.0 / K) if weights is None else np.asarray(weights, dtype=float).copy()
     w /= w.sum()
+    M = information(F, w)
+    if weights is not None and _regular(criterion, M) is None:
+        w = np.full(K, 1.0 / K)                      # a singular start: the uniform design instead
+        M = information(F, w)
+    if _regular(criterion, M) is None:
+        raise SingularDesignError(
+            f"the {K} candidate poses cannot identify every unknown: their information matrix is "
+            "singular even with equal weights; give more or other candidate poses (--candidates, "
+            "--candidates-file) or hold some unknowns with --fix / --known")
     lam = criterion.exponent
     active = np.flatnonzero(w > 0)
     Fa = F if active.size == K else F[active]
     wa = w[active]
+    last = (active, Fa, wa.copy())                   # the last regular design (the start is)
     it = 0
     for it in range(1, iterations + 1):
-        M = information(Fa, wa)
+        if it > 1:
+            M = information(Fa, wa)
+        d = _regular(criterion, M, Fa)
+        if d is None:
+            # The last update dropped the candidates that kept M regular: undo it and stop.
+            active, Fa, wa = last
+            it -= 1
+            break
         if it % check_every == 0:
-            d_all = criterion.sensitivities(M, F)
-            if np.all(np.isfinite(d_all)) and criterion.reference(M) / np.max(d_all) >= target_efficiency:
+            d_all = _regular(criterion, M, F)
+            if d_all is not None and criterion.reference(M) / np.max(d_all) >= target_efficiency:
                 break
-        d = criterion.sensitivities(M, Fa)
-        if not np.all(np.isfinite(d)):
-            raise np.linalg.LinAlgError("singular information matrix in the multiplicative algorithm")
+        last = (active, Fa, wa.copy())
         wa = wa * np.maximum(d / float(criterion.reference(M)), 0.0) ** lam
         keep = wa >= drop_below * wa.max()
         wa = wa / wa[keep].sum()
@@ -98,6 +148,13 @@ def _multiplicative(F, criterion, weights, iterations, target_efficiency, drop_b
     w = np.zeros(K)
     w[active] = wa
     M = information(F, w)
-    d = criterion.sensitivities(M, F)
-    eff = float(criterion.efficiency(M, F)) if np.all(np.isfinite(d)) else 0.0
+    d = _regular(criterion, M, F)
+    if d is None:
+        # Only after the last update: return the design before it (regular by construction).
+        active, _, wa = last
+        w = np.zeros(K)
+        w[active] = wa
+        M = information(F, w)
+        d = criterion.sensitivities(M, F)
+    eff = float(criterion.efficiency(M, F))
     return FirstOrderDesign(w, d, float(criterion.value(M)), eff, it)

@@ -30,7 +30,7 @@ from .relaxation import column_scale, solve_relaxation
 from .result import DesignResult
 from .rounding import exact_design
 
-__all__ = ["design", "DesignSpace", "minimum_poses", "tradeoff", "smallest_measurements",
+__all__ = ["design", "DesignSpace", "minimum_poses", "check_candidates", "tradeoff", "smallest_measurements",
            "tradeoff_poses"]
 
 
@@ -68,6 +68,61 @@ def minimum_poses(robot, unknowns):
     return m_min, reason
 
 
+def check_candidates(robot, unknowns, q, F, *, source="the candidates", hint="give more candidate poses",
+                     rtol=1e-7):
+    r"""Raise :class:`IdentifiabilityError` unless the candidates can identify every unknown.
+
+    .. math:: \mathrm{rank}\, [F_1; \dots; F_K]\, D^{-1} = n_x
+
+    (column-scaled, singular values above ``rtol`` times the largest, as
+    :func:`identify.identifiability.rank_report`): the rank of :math:`M(w)` for
+    every design with all K candidates weighted, which no design on them exceeds.
+    With fewer distinct candidates than :func:`minimum_poses` the message gives
+    that count and why; otherwise it names the dependent unknowns
+    (:func:`identify.identifiability.require_identifiable`).
+
+    Parameters
+    ----------
+    robot : model.Robot
+    unknowns : model.unknowns.Unknowns
+    q : array, shape (K, n_joints), [deg or mm]
+        The candidate poses.
+    F : array, shape (K, rows, n_x), [mm per unit]
+        Their measurement rows (any column scaling).
+    source : str
+        What gave the candidates, for the message (``--candidates 3``, a file name).
+    hint : str
+        The remedy, for the message (``raise --candidates``).
+    rtol : float
+        Relative singular-value threshold; 1e-7 is where ``doe evaluate`` calls a
+        plan's M singular (condition 1e14).
+
+    Returns
+    -------
+    identify.identifiability.RankReport
+    """
+    from identify.identifiability import rank_report, require_identifiable
+
+    F = np.asarray(F, dtype=float)
+    K = F.shape[0]
+    H = F.reshape(-1, unknowns.size)
+    N = information(F, np.ones(K))
+    report = rank_report(H, unknowns.names, rtol=rtol, N=N)
+    if report.full_rank:
+        return report
+    distinct = np.unique(np.asarray(q, dtype=float), axis=0).shape[0]
+    m_min, reason = minimum_poses(robot, unknowns)
+    if distinct < m_min:
+        involved = [n for n, row in zip(unknowns.names, np.abs(report.null_space)) if np.any(row > 1e-6)]
+        poses = f"{K} candidate poses" if distinct == K else f"{K} candidate poses ({distinct} distinct)"
+        raise IdentifiabilityError(f"{source}: {poses} cannot identify the {unknowns.size} unknowns "
+                                   f"(rank {report.rank} of {unknowns.size}): {reason}; {hint}", involved)
+    where = f"{source}: the {K} candidate poses"
+    require_identifiable(H, unknowns.names, H.shape[0], source=where, rtol=rtol, N=N)
+    raise IdentifiabilityError(f"{where} cannot identify every unknown (rank {report.rank} of "
+                               f"{unknowns.size}); {hint}", unknowns.names)
+
+
 def _rows_scaled(robot, q, unknowns, scale=None, chunk=16384):
     """Measurement rows of many configurations, computed in blocks: (K, rows, n_x), optionally scaled."""
     q = robot.check_joints(q)
@@ -100,10 +155,13 @@ class DesignSpace:
     spread_size : int
         Candidates drawn at random (``seed``) and offered to the exchange step as well.
     seed : int
+    rows : array, shape (K, rows, n_x), [mm per unit], optional
+        Unscaled measurement rows of the candidates when already computed
+        (:func:`build_design_space`); the space scales them in place.
     """
 
     def __init__(self, robot, unknowns, candidates, test_poses, sigma, *, pool_size=300, spread_size=200,
-                 seed=0):
+                 seed=0, rows=None):
         self.robot = robot
         self.unknowns = unknowns
         self.q = robot.check_joints(candidates)
@@ -113,7 +171,7 @@ class DesignSpace:
         self.spread_size = spread_size
         self.seed = seed
         self._pools = {}
-        F = _rows_scaled(robot, self.q, unknowns)
+        F = _rows_scaled(robot, self.q, unknowns) if rows is None else rows
         self.scale = column_scale(F)
         F *= self.scale
         self.F = F
@@ -256,8 +314,11 @@ def _test_poses(robot, test_poses):
 
 
 def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01,
-                       candidates=10000, seed=0, known=None, fix=(), criterion="test-pose"):
+                       candidates=10000, seed=0, known=None, fix=(), criterion="test-pose",
+                       candidates_source=None):
     """Validate the inputs and build the :class:`DesignSpace` (see :func:`design`)."""
+    from .correctable import check_test_poses
+
     from model.identifiability import check_identifiability
     from model.robot_file import load_robot
 
@@ -265,6 +326,7 @@ def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, s
         robot = load_robot(robot)
     _check_design_inputs(robot, measurements, poses, sigma, criterion)
     tp = _test_poses(robot, test_poses)
+    check_test_poses(robot, tp)            # as doe evaluate: rho0 of a pose compensation rejects is moot
     unknowns = Unknowns.build(robot, known=known, fix=fix)
     if unknowns.n_parameters == 0:
         raise UserError("every robot parameter is fixed: nothing to calibrate")
@@ -280,19 +342,24 @@ def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, s
         raise UserError(f"--measurements {measurements} is too few: {reason}")
     if isinstance(candidates, (int, np.integer)):
         q = generate_candidates(robot, int(candidates), seed)
+        source, hint = candidates_source or f"--candidates {int(candidates)}", "raise --candidates"
     else:
         q = robot.check_joints(candidates)
         bad = np.flatnonzero(~feasible(robot, q))
         if bad.size:
             raise UserError(f"candidate {bad[0] + 1} is outside the joint limits or puts a reference "
                             "point outside the work-cell box")
+        source, hint = candidates_source or "the candidates", "give more (or more varied) candidate poses"
     if poses is not None and poses > q.shape[0]:
         raise UserError(f"--poses {poses} exceeds the {q.shape[0]} candidate poses")
-    return DesignSpace(robot, unknowns, q, tp, sigma, seed=seed)
+    F = _rows_scaled(robot, q, unknowns)
+    check_candidates(robot, unknowns, q, F, source=source, hint=hint)
+    return DesignSpace(robot, unknowns, q, tp, sigma, seed=seed, rows=F)
 
 
 def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, candidates=10000,
-           seed=0, known=None, fix=(), criterion="test-pose", refine=True, random_plans=100):
+           seed=0, known=None, fix=(), criterion="test-pose", refine=True, random_plans=100,
+           candidates_source=None):
     r"""Design a calibration plan: the poses that minimise rho0 (or D, A, E) for N measurements.
 
     .. math::
@@ -324,22 +391,34 @@ def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, c
         Refine the chosen poses continuously in joint space.
     random_plans : int
         Random plans behind ``random_rho0``.
+    candidates_source : str, optional
+        What gave the candidates, for messages (e.g. the candidates file); default
+        ``--candidates K`` for a number, "the candidates" for an array.
 
     Returns
     -------
     DesignResult
+
+    Raises
+    ------
+    UserError
+        Inputs out of range; a test pose outside the joint limits or near a singularity
+        (``test pose k: ...``, as ``doe evaluate``).
+    IdentifiabilityError
+        Unknowns that no plan (or no plan on these candidates) can identify, named;
+        too few distinct candidates, with the number needed.
     """
     with single_threaded_blas():
         return _design(robot, test_poses, measurements, poses, sigma, candidates, seed, known, fix,
-                       criterion, refine, random_plans)
+                       criterion, refine, random_plans, candidates_source)
 
 
 def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, known, fix, criterion,
-            refine, random_plans):
+            refine, random_plans, candidates_source):
     t0 = time.perf_counter()
     space = build_design_space(robot, test_poses=test_poses, measurements=measurements, poses=poses,
                                sigma=sigma, candidates=candidates, seed=seed, known=known, fix=fix,
-                               criterion=criterion)
+                               criterion=criterion, candidates_source=candidates_source)
     timings = {"build": time.perf_counter() - t0}
     N = int(measurements)
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from .blas import single_threaded_blas
 from .criteria import DCriterion, ECriterion, LCriterion, information
-from .first_order import multiplicative_design
+from .first_order import SingularDesignError, multiplicative_design
 
 __all__ = ["RelaxationProblem", "RelaxedDesign", "build_relaxation", "solve_relaxation",
            "column_scale", "SOLVER_ATTEMPTS"]
@@ -326,6 +326,12 @@ def solve_relaxation(F, criterion, *, method="conic", target_efficiency=0.999, w
     Returns
     -------
     RelaxedDesign
+
+    Raises
+    ------
+    doe.first_order.SingularDesignError
+        When no design on the K candidates has a regular information matrix
+        (a subset's singular first-order design keeps the previous weights instead).
     """
     if method not in ("conic", "first-order"):
         raise ValueError(f"method {method!r}: expected 'conic' or 'first-order'")
@@ -358,12 +364,22 @@ def _solve(F, criterion, method, target_efficiency, working_size, add_per_round,
         timings["certificate"] += time.perf_counter() - t0
         return M, value, eff, d
 
-    def first_order(idx, w0, iterations, drop):
+    def first_order(idx, w0, iterations, drop, fallback=None):
+        """Multiplicative design on candidates idx (all when None); on a subset whose every
+        design is singular, the ``fallback`` weights (all K) instead."""
         t0 = time.perf_counter()
-        fo = multiplicative_design(F[idx] if idx is not None else F, ranking, weights=w0,
-                                   iterations=iterations, target_efficiency=target_efficiency,
-                                   drop_below=drop, check_every=max(10, iterations // 10))
-        timings["first_order"] += time.perf_counter() - t0
+        try:
+            fo = multiplicative_design(F[idx] if idx is not None else F, ranking, weights=w0,
+                                       iterations=iterations, target_efficiency=target_efficiency,
+                                       drop_below=drop, check_every=max(10, iterations // 10))
+        except SingularDesignError:
+            if idx is None:
+                raise
+            messages.append(f"first-order design on {idx.size} of the {K} candidates: singular "
+                            "information matrix; kept the previous design")
+            return fallback, None
+        finally:
+            timings["first_order"] += time.perf_counter() - t0
         w = np.zeros(K)
         if idx is None:
             w[:] = fo.weights
@@ -374,7 +390,7 @@ def _solve(F, criterion, method, target_efficiency, working_size, add_per_round,
     w, fo = first_order(None, None, first_order_iterations, first_order_drop)
     if K > shortlist and fo.efficiency < target_efficiency:
         short = np.argsort(-fo.sensitivities)[:shortlist]
-        w, _ = first_order(short, np.maximum(w[short], 1e-12), shortlist_iterations, 1e-8)
+        w, _ = first_order(short, np.maximum(w[short], 1e-12), shortlist_iterations, 1e-8, fallback=w)
     best_w = w
     best_M, best_value, best_eff, d = certify(best_w)
     best_solver, status = "multiplicative", "first-order"
@@ -406,7 +422,7 @@ def _solve(F, criterion, method, target_efficiency, working_size, add_per_round,
                 w[working] = w_ws
             else:
                 w, _ = first_order(working, np.maximum(best_w[working], 1e-6 / working.size),
-                                   20 * shortlist_iterations, 1e-8)
+                                   20 * shortlist_iterations, 1e-8, fallback=best_w)
                 solver = "multiplicative"
             M, value, eff, d = certify(w)
             # A conic solution replaces the first-order one unless clearly less efficient.
@@ -439,7 +455,8 @@ def _solve(F, criterion, method, target_efficiency, working_size, add_per_round,
         if status == "first-order" and method == "conic":
             # Every conic attempt failed: polish the first-order design on its working set.
             messages.append("conic solver failed; using the multiplicative design")
-            w, _ = first_order(last_working, np.maximum(best_w[last_working], 1e-12), 2000, 1e-8)
+            w, _ = first_order(last_working, np.maximum(best_w[last_working], 1e-12), 2000, 1e-8,
+                               fallback=best_w)
             M, value, eff, d = certify(w)
             if eff >= best_eff:
                 best_w, best_value, best_eff = w, value, eff

@@ -86,15 +86,11 @@ def test_design_bad_output_path_is_one_line_exit_2_and_writes_nothing(outputs, n
     check_user_error(doe_main, PROG, argv, names, capsys, tmp_path, inputs)
 
 
-@pytest.mark.xfail(strict=True, reason="reported to the design owner: 3 kr270 candidates end in a "
-                                       "LinAlgError traceback instead of an identifiability message")
 def test_design_too_few_candidates_is_a_user_error(inputs, tmp_path, capsys):
     check_user_error(doe_main, PROG, ["design", "--candidates", "3", "-o", str(tmp_path / "p.csv"),
                                       "--report", str(tmp_path / "d.json")], ["--candidates"], capsys, tmp_path)
 
 
-@pytest.mark.xfail(strict=True, reason="reported to the design owner: a test pose outside the joint limits "
-                                       "is accepted (doe evaluate rejects it)")
 def test_design_test_pose_outside_limits_is_a_user_error(inputs, tmp_path, capsys):
     check_user_error(doe_main, PROG, ["design", "--robot", "planar2r", "--test-pose=0,200", "--measurements", "2",
                                       "-o", str(tmp_path / "p.csv"), "--report", str(tmp_path / "d.json")],

@@ -92,6 +92,10 @@ def run_error(argv, tmp_path, capsys):
     (["--known", "tools"], r"--known 'tools'"),
     (["--candidates-file", "/nonexistent/c.csv"], r"no such candidates file"),
     (["--target-rho0", "0"], r"--target-rho0 0"),
+    (["--candidates", "3"], r"error: --candidates 3: 3 candidate poses cannot identify the 33 unknowns "
+                            r"\(rank 21 of 33\): .*at least 5 distinct pose\(s\); raise --candidates$"),
+    (["--test-pose=0,10,0,0,0,0"], r"error: test pose 1: target q2 = 10\.000000 outside the joint limits "
+                                   r"\[-145, 0\]$"),
 ])
 def test_kr270_user_errors(tmp_path, capsys, extra, pattern):
     err = run_error(["design"] + extra, tmp_path, capsys)
@@ -110,3 +114,47 @@ def test_missing_output_directory(tmp_path, capsys):
     err = capsys.readouterr().err
     assert status == 2 and "does not exist" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "d.json").exists()
+
+
+def test_degenerate_candidates_file_names_the_file_and_the_unknowns(tmp_path, capsys):
+    # q2 = 0 everywhere: the point is at R(q1) (px1 + px2) e_x, only px1 + px2 is seen.
+    cand = tmp_path / "cand.csv"
+    cand.write_text("q1,q2\n" + "".join(f"{a:.3f},0\n" for a in np.linspace(-170, 170, 20)))
+    argv = [a for a in PLANAR if a not in ("--candidates", "400")]
+    err = run_error(argv + ["--candidates-file", str(cand)], tmp_path, capsys)
+    assert re.search(r"error: .*cand\.csv: the 20 candidate poses cannot identify px1, px2: .*"
+                     r"\[(\+1\.00\*px1 -1\.00\*px2|\+1\.00\*px2 -1\.00\*px1)\]", err), err
+
+
+def test_design_and_evaluate_reject_a_test_pose_alike(tmp_path, capsys):
+    plan = tmp_path / "given.csv"
+    plan.write_text("pose,q1,q2,repeats\n1,0,45,1\n2,30,-45,1\n")
+    status = main(["evaluate", str(plan), "--robot", "planar2r", "--test-pose=0,200"])
+    evaluate_err = capsys.readouterr().err
+    assert status == 2
+    err = run_error(["design", "--robot", "planar2r", "--test-pose=0,200", "--measurements", "2"], tmp_path,
+                    capsys)
+    message = "error: test pose 1: target q2 = 200.000000 outside the joint limits [-180, 180]"
+    assert evaluate_err.strip() == f"python -m doe evaluate: {message}"
+    assert err.strip() == f"python -m doe design: {message}"
+
+
+def test_candidates_file_in_radians_is_warned(tmp_path, capsys):
+    rng = np.random.default_rng(4)
+    q = rng.uniform(-3.1, 3.1, (40, 2))                  # radians, within the limits in deg
+    cand = tmp_path / "cand_rad.csv"
+    cand.write_text("q1,q2\n" + "\n".join(f"{a:.6f},{b:.6f}" for a, b in q) + "\n")
+    argv = [a for a in PLANAR if a not in ("--candidates", "400")]
+    plan, report = outputs(tmp_path)
+    status = main(argv + ["--candidates-file", str(cand), "-o", str(plan), "--report", str(report)])
+    err = capsys.readouterr().err
+    assert status == 0 and plan.exists() and report.exists()
+    lines = err.splitlines()
+    assert len(lines) == 1 and re.fullmatch(rf"python -m doe design: warning: {re.escape(str(cand))}: every "
+                                            r"revolute joint value lies within \+-2 pi \([0-9.]+\): they look "
+                                            r"like radians, but joint values must be in degrees", lines[0]), err
+    # The same poses in degrees are not warned about.
+    deg = tmp_path / "cand_deg.csv"
+    deg.write_text("q1,q2\n" + "\n".join(f"{a:.6f},{b:.6f}" for a, b in np.degrees(q)) + "\n")
+    status = main(argv + ["--candidates-file", str(deg), "-o", str(plan), "--report", str(report)])
+    assert status == 0 and capsys.readouterr().err == ""
