@@ -8,9 +8,7 @@ r"""Candidate poses for design: quasi-random within the joint limits, inside the
 Or the user's own candidates from a CSV file with columns ``q1..qN``.
 """
 
-import csv
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -94,45 +92,10 @@ def read_candidates(path, robot):
     -------
     array, shape (K, n_joints), [deg or mm]
     """
-    path = Path(path)
-    if not path.is_file():
-        raise DataFileError(path, "no such candidates file")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise DataFileError(path, f"cannot be read ({e})") from e
-    rows = [(i, r) for i, r in enumerate(csv.reader(text.splitlines()), 1)
-            if r and not r[0].lstrip().startswith("#")]
-    n = robot.n_joints
-    wanted = [f"q{k}" for k in range(1, n + 1)]
-    if not rows:
-        raise DataFileError(path, f"empty candidates file; expected a header with {','.join(wanted)}")
-    line, header = rows[0]
-    header = [h.strip() for h in header]
-    missing = [c for c in wanted if c not in header]
-    if missing:
-        raise DataFileError(path, f"header lacks column(s) {','.join(missing)}: robot {robot.name} has "
-                                  f"{n} joints, expected columns {','.join(wanted)}", line)
-    extra_q = [h for h in header if h.startswith("q") and h[1:].isdigit() and h not in wanted]
-    if extra_q:
-        raise DataFileError(path, f"column(s) {','.join(extra_q)}: robot {robot.name} has only {n} joints",
-                            line)
-    cols = [header.index(c) for c in wanted]
-    q = np.empty((len(rows) - 1, n))
-    lines = []
-    for k, (line, r) in enumerate(rows[1:]):
-        if len(r) != len(header):
-            raise DataFileError(path, f"expected {len(header)} cells, got {len(r)}", line)
-        try:
-            values = [float(r[c]) for c in cols]
-        except ValueError:
-            raise DataFileError(path, "joint values must be numbers in deg", line) from None
-        if not all(math.isfinite(v) for v in values):
-            raise DataFileError(path, "joint values must be finite", line)
-        q[k] = values
-        lines.append(line)
-    if q.shape[0] == 0:
-        raise DataFileError(path, "no candidate pose")
+    from model.joint_table import read_joint_table
+
+    table = read_joint_table(path, robot, "candidates", "candidate pose")
+    q, lines = table.q, table.lines
     lim = robot.joint_limits
     for k in np.flatnonzero(~robot.within_limits(q)):
         j = int(np.flatnonzero((q[k] < lim[:, 0] - 1e-9) | (q[k] > lim[:, 1] + 1e-9))[0])

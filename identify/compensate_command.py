@@ -9,7 +9,6 @@ followed by ``error``: the predicted RMS TCP error left [mm].
 import csv
 import io
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -41,43 +40,10 @@ def read_result(path):
 
 def read_targets(path, robot):
     """Header, rows (list of cells), their 1-based lines, and q (K, n_joints) [deg or mm]."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataFileError(path, "no such targets file")
-    try:
-        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet export may start with a BOM
-    except (OSError, UnicodeDecodeError) as e:
-        raise DataFileError(path, f"cannot be read ({e})") from None
-    rows = [(i, [c.strip() for c in r]) for i, r in enumerate(csv.reader(text.splitlines()), 1)
-            if r and not r[0].lstrip().startswith("#")]
-    names = [f"q{k}" for k in range(1, robot.n_joints + 1)]
-    if not rows:
-        raise DataFileError(path, f"empty file; expected a header with {','.join(names)}")
-    line, header = rows[0]
-    missing = [n for n in names if n not in header]
-    if missing:
-        raise DataFileError(path, f"header lacks column(s) {','.join(missing)}: robot {robot.name} "
-                                  f"needs {','.join(names)}", line)
-    extra_q = [h for h in header if h.startswith("q") and h[1:].isdigit() and h not in names]
-    if extra_q:
-        raise DataFileError(path, f"column {extra_q[0]}: robot {robot.name} has {robot.n_joints} joints", line)
-    cols = [header.index(n) for n in names]
-    q, body, lines = [], [], []
-    for line, r in rows[1:]:
-        if len(r) != len(header):
-            raise DataFileError(path, f"expected {len(header)} cells, got {len(r)}", line)
-        try:
-            values = [float(r[c]) for c in cols]
-        except ValueError:
-            raise DataFileError(path, "joint values must be numbers in deg", line) from None
-        if not all(math.isfinite(v) for v in values):
-            raise DataFileError(path, "joint values must be finite", line)
-        q.append(values)
-        body.append(r)
-        lines.append(line)
-    if not q:
-        raise DataFileError(path, "no target rows")
-    return header, body, lines, np.array(q)
+    from model.joint_table import read_joint_table
+
+    table = read_joint_table(path, robot, "targets", "target rows")
+    return table.header, table.rows, table.lines, table.q
 
 
 def run(args):

@@ -1,0 +1,72 @@
+"""CSV tables of joint values with a header naming ``q1..qN`` (candidates, targets).
+
+Other columns are kept as text; ``#`` lines are comments; a UTF-8 BOM (a
+spreadsheet export) is accepted. Every defect is a
+:class:`~model.errors.DataFileError` naming the file and the line.
+"""
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DataFileError
+
+__all__ = ["JointTable", "read_joint_table"]
+
+
+@dataclass(frozen=True, eq=False)
+class JointTable:
+    """header : list of str; rows : list of list of str (the cells); lines : 1-based line of each
+    row; q : array, shape (K, n_joints), [deg or mm]."""
+
+    header: list
+    rows: list
+    lines: list
+    q: np.ndarray
+
+
+def read_joint_table(path, robot, what, row_name):
+    """Read a joint table for ``robot``; ``what`` names the file's role ("candidates"), ``row_name``
+    one of its rows ("candidate pose")."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataFileError(path, f"no such {what} file")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as e:
+        raise DataFileError(path, f"cannot be read ({e})") from None
+    rows = [(i, [c.strip() for c in r]) for i, r in enumerate(csv.reader(text.splitlines()), 1)
+            if r and not r[0].lstrip().startswith("#")]
+    n = robot.n_joints
+    names = [f"q{k}" for k in range(1, n + 1)]
+    if not rows:
+        raise DataFileError(path, f"empty {what} file; expected a header with {','.join(names)}")
+    line, header = rows[0]
+    missing = [c for c in names if c not in header]
+    if missing:
+        raise DataFileError(path, f"header lacks column(s) {','.join(missing)}: robot {robot.name} has "
+                                  f"{n} joints, expected columns {','.join(names)}", line)
+    extra_q = [h for h in header if h.startswith("q") and h[1:].isdigit() and h not in names]
+    if extra_q:
+        raise DataFileError(path, f"column(s) {','.join(extra_q)}: robot {robot.name} has only {n} joints",
+                            line)
+    cols = [header.index(c) for c in names]
+    q, body, lines = [], [], []
+    for line, r in rows[1:]:
+        if len(r) != len(header):
+            raise DataFileError(path, f"expected {len(header)} cells, got {len(r)}", line)
+        try:
+            values = [float(r[c]) for c in cols]
+        except ValueError:
+            raise DataFileError(path, "joint values must be numbers in deg", line) from None
+        if not all(math.isfinite(v) for v in values):
+            raise DataFileError(path, "joint values must be finite", line)
+        q.append(values)
+        body.append(r)
+        lines.append(line)
+    if not q:
+        raise DataFileError(path, f"no {row_name}")
+    return JointTable(header, body, lines, np.array(q))
