@@ -430,6 +430,13 @@ def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, kno
     t = time.perf_counter()
     plan, unrefined, refined = space.plan(criterion, N, poses, refine=refine)
     rho0 = space.rho0(plan.q, plan.repeats)
+    if poses is None and criterion == "test-pose" and N <= space.K:
+        # M free: the exchange is a local search that may settle on repeats; N distinct
+        # poses is a second start, and the better plan is kept.
+        distinct, unrefined_d, refined_d = space.plan(criterion, N, N, refine=refine, refine_starts=1)
+        rho0_d = space.rho0(distinct.q, distinct.repeats)
+        if rho0_d < rho0:
+            plan, unrefined, refined, rho0 = distinct, unrefined_d, refined_d, rho0_d
     timings["plan"] = time.perf_counter() - t
 
     t = time.perf_counter()

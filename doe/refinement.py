@@ -160,7 +160,8 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         f = _log_value(criterion, v)
         df = grad / criterion.p if criterion.name == "D" else grad / v
         if v < best["value"] and np.all(robot.within_limits(qq)) and np.all(robot.within_workcell(qq)):
-            best["value"], best["q"] = v, qq.copy()
+            # x * vs can overshoot a limit by rounding (1e-13 deg): store the clipped poses.
+            best["value"], best["q"] = v, np.clip(qq, lim[:, 0], lim[:, 1])
         return f, df.ravel() * vs
 
     bounds = list(zip(np.tile(lim[:, 0], m) / vs, np.tile(lim[:, 1], m) / vs))
