@@ -99,4 +99,10 @@ def run(args):
     print(f"wrote {args.output}" + (f" and plots in {args.plots}" if pngs is not None else ""))
     for message in result.warnings:
         _warn(message)
+    if validation is not None:
+        from .validation import validation_warning
+
+        message = validation_warning(result, validation)
+        if message:
+            _warn(message)
     return 0

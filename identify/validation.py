@@ -12,7 +12,7 @@ from model.errors import DataFileError
 from .measurements import check_measurements
 from .residuals import analyse_residuals
 
-__all__ = ["validation_residuals"]
+__all__ = ["validation_residuals", "validation_warning"]
 
 
 def validation_residuals(result, measurements):
@@ -41,3 +41,18 @@ def validation_residuals(result, measurements):
     t = np.stack([poses[sid][1] for sid in m.station_ids])[m.station]
     e = m.xyz - t - np.einsum("rab,rb->ra", R, p)
     return analyse_residuals(e, m)
+
+
+def validation_warning(result, validation, ratio=10.0):
+    """A warning when held-out residuals are far above the fit's (the tracker moved, another robot...).
+
+    Returns the message, or None when the validation RMS is within ``ratio`` times the
+    identification's own distance RMS.
+    """
+    after = result.residuals["after"].overall.distance_rms
+    held = validation.overall.distance_rms
+    if held > ratio * max(after, 1e-12):
+        return (f"validation residuals (distance RMS {held:.4g} mm) are {held / max(after, 1e-12):.0f}x "
+                f"those of the fit ({after:.4g} mm): were the held-out data measured from the same, "
+                "unmoved tracker stations and on the same robot and tool?")
+    return None

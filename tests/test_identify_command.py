@@ -241,3 +241,30 @@ def test_known_base_with_data_far_from_the_base_frame_is_legal_but_warns(tmp_pat
     assert warn[0].startswith("python -m identify: warning: with --known base the fit leaves sigma ")
     assert "remove --known base" in warn[0]
     assert warn[0][len("python -m identify: warning: "):] in doc["warnings"]
+
+
+def test_validation_from_a_moved_tracker_is_flagged_and_same_campaign_is_not(tmp_path, capsys, kr270):
+    # Same robot, tool and stations: held-out residuals are noise-sized, no warning. The same
+    # configurations seen from another (unknown to the fit) station pose under the same id:
+    # residuals of metres, which must not pass silently.
+    rng = np.random.default_rng(52)
+    dev = {n: 0.3 if u == "mm" else 0.02 for n, u in zip(kr270.parameter_names, kr270.parameter_units)}
+    fit, _ = simulate_measurements(kr270, rng, n_configs=20, deviations=dev, tool_known=True)
+    fit_path, same_path, moved_path = tmp_path / "fit.csv", tmp_path / "same.csv", tmp_path / "moved.csv"
+    fit_path.write_text(measurements_to_csv(fit))
+    status, _, _ = _run(capsys, [fit_path, "-o", tmp_path / "r.json"])
+    assert status == 0
+    doc = json.loads((tmp_path / "r.json").read_text())
+    R = rotation_from_vector(np.deg2rad(doc["stations"][0]["rotation"]))
+    t = np.array(doc["stations"][0]["translation"])
+    same, _ = simulate_measurements(kr270, rng, n_configs=6, deviations=dev, tool_known=True,
+                                    stations=[(R, t)])
+    moved, _ = simulate_measurements(kr270, rng, n_configs=6, deviations=dev, tool_known=True,
+                                     stations=[(R, t + np.array([500.0, 0.0, 0.0]))])
+    same_path.write_text(measurements_to_csv(same))
+    moved_path.write_text(measurements_to_csv(moved))
+    status, _, err = _run(capsys, [fit_path, "-o", tmp_path / "r1.json", "--validate", same_path])
+    assert status == 0 and "validation residuals" not in err, err
+    status, _, err = _run(capsys, [fit_path, "-o", tmp_path / "r2.json", "--validate", moved_path])
+    assert status == 0
+    assert re.search(r"warning: validation residuals .* unmoved tracker stations", err), err
