@@ -10,7 +10,10 @@ Every criterion is a function :math:`\Phi(M)` to *minimise*, with
   equivalence theorem for each candidate, with :math:`\sum_i w_i d_i = `
   ``reference(M)`` at :math:`M = M(w)`;
 * ``efficiency(M, F)``: a certified lower bound on the efficiency of the
-  design with information M among all designs on the candidates F.
+  design with information M among all designs on the candidates F;
+* ``exchanged_values(M, F_out, a, F_in)`` and ``added_values(M, F, b)``: the
+  values of every trial move of the exchange step, by low-rank updates of one
+  factorisation of M for the L- and D-criteria (see :func:`low_rank_exchange`).
 
 The criteria (SPEC, "Test-pose criterion rho0"):
 
@@ -39,7 +42,7 @@ that their values stay those of SPEC units (D up to the constant
 import numpy as np
 
 __all__ = ["Criterion", "LCriterion", "DCriterion", "ECriterion", "make_criterion",
-           "information", "batched_cholesky", "condition_number", "CRITERIA"]
+           "information", "batched_cholesky", "condition_number", "low_rank_exchange", "CRITERIA"]
 
 CRITERIA = ("test-pose", "D", "A", "E")
 
@@ -107,6 +110,106 @@ def _solve_spd(L, B):
     return np.linalg.solve(np.swapaxes(L, -1, -2), Y)
 
 
+def low_rank_exchange(L, F_out, a, F_in, H=None, *, pivot_tolerance=1e-6):
+    r"""Changes of :math:`\log\det` and of :math:`\mathrm{trace}(C^T M^{-1} C)` for every trial move.
+
+    For :math:`M = L L^T`, the removal :math:`B_i = M - a_i F_i^T F_i` (``F_out``) and the
+    addition :math:`M_{ij} = B_i + a_i \Phi_j^T \Phi_j` (``F_in``), with
+    :math:`V = \Phi L^{-T}`, :math:`R_i = I - a_i V_i V_i^T = T_i T_i^T`,
+    :math:`W_i = T_i^{-1} V_i`, :math:`Y_{ij} = V_j W_i^T` and :math:`h = L^{-1} C`
+    (Woodbury twice, one factorisation of M for all moves):
+
+    .. math::
+        S_{ij} = I + a_i\,(V_j V_j^T + a_i Y_{ij} Y_{ij}^T) = I + a_i \Phi_j B_i^{-1} \Phi_j^T,
+
+        \log\det M_{ij} - \log\det M = \log\det R_i + \log\det S_{ij},
+
+        \mathrm{tr}(C^T M_{ij}^{-1} C) - \mathrm{tr}(C^T M^{-1} C) = a_i \|W_i h\|_F^2
+        - \mathrm{tr}(U_{ij}^T S_{ij}^{-1} U_{ij}), \quad
+        U_{ij} = \sqrt{a_i}\,V_j (h + a_i W_i^T W_i h) = \sqrt{a_i}\,\Phi_j B_i^{-1} C.
+
+    Parameters
+    ----------
+    L : array, shape (n, n)
+        Lower Cholesky factor of M.
+    F_out : array, shape (m, r_out, n)
+        Rows of the measurements removed (zeros for a pure addition).
+    a : array, shape (m,), > 0
+        Weight moved: :math:`a_i` measurements leave :math:`F_i` and go to :math:`\Phi_j`.
+    F_in : array, shape (P, r_in, n)
+        Rows of the candidates added.
+    H : array, shape (n, k), optional
+        :math:`L^{-1} C`; without it the trace changes are not computed.
+    pivot_tolerance : float
+        A removal whose :math:`R_i` has a squared Cholesky pivot below this (``B_i`` close to
+        singular, where the update loses accuracy) is flagged not ok.
+
+    Returns
+    -------
+    dlogdet : array, shape (m, P)
+    dtrace : array, shape (m, P), or None without H
+    ok : array of bool, shape (m,)
+        Rows whose removal keeps :math:`B_i` safely positive definite; the other rows hold
+        meaningless numbers.
+    """
+    from scipy.linalg import solve_triangular
+
+    F_out = np.asarray(F_out, dtype=float)
+    F_in = np.asarray(F_in, dtype=float)
+    a = np.asarray(a, dtype=float)
+    m, r_out, n = F_out.shape
+    P, r_in, _ = F_in.shape
+    V_in = solve_triangular(L, F_in.reshape(-1, n).T, lower=True, check_finite=False).T.reshape(P, r_in, n)
+    V_out = solve_triangular(L, F_out.reshape(-1, n).T, lower=True, check_finite=False).T.reshape(m, r_out, n)
+    R = np.eye(r_out) - a[:, None, None] * (V_out @ np.swapaxes(V_out, 1, 2))
+    T, ok = batched_cholesky(R, rcond=0.0)
+    ok &= np.min(np.diagonal(T, axis1=1, axis2=2), axis=1) ** 2 > pivot_tolerance
+    T[~ok] = np.eye(r_out)
+    W = np.linalg.solve(T, V_out)                                        # (m, r_out, n)
+    logdet_R = 2.0 * np.sum(np.log(np.diagonal(T, axis1=1, axis2=2)), axis=1)
+    # Y[i, j] = V_j W_i^T: one product for all pairs.
+    Y = (V_in.reshape(P * r_in, n) @ W.reshape(m * r_out, n).T).reshape(P, r_in, m, r_out)
+    Y = Y.transpose(2, 0, 1, 3)                                          # (m, P, r_in, r_out)
+    S = (V_in @ np.swapaxes(V_in, 1, 2))[None] + a[:, None, None, None] * (Y @ np.swapaxes(Y, 2, 3))
+    S *= a[:, None, None, None]
+    S += np.eye(r_in)
+    Q = np.linalg.cholesky(S)                                            # S >= I: positive definite
+    dlogdet = logdet_R[:, None] + 2.0 * np.sum(np.log(np.diagonal(Q, axis1=2, axis2=3)), axis=2)
+    if H is None:
+        return dlogdet, None, ok
+    g = W @ H                                                            # (m, r_out, k)
+    # U_ij = sqrt(a_i) V_j e_i with e_i = h + a_i W_i^T W_i h: one product for all pairs.
+    k = H.shape[1]
+    E = np.sqrt(a)[:, None, None] * (H[None] + a[:, None, None] * (np.swapaxes(W, 1, 2) @ g))
+    U = (V_in.reshape(P * r_in, n) @ E.transpose(1, 0, 2).reshape(n, m * k)).reshape(P, r_in, m, k)
+    U = U.transpose(2, 0, 1, 3)                                          # (m, P, r_in, k)
+    Z = _forward_substitution(Q, U)                                     # Q^-1 U
+    dtrace = a[:, None] * np.sum(g * g, axis=(1, 2))[:, None] - np.sum(Z * Z, axis=(2, 3))
+    return dlogdet, dtrace, ok
+
+
+def _forward_substitution(Q, U):
+    """Z = Q^-1 U for lower-triangular Q (..., r, r) and U (..., r, k), vectorized over the stack
+    (worked with the stack as the last, contiguous axis)."""
+    Qt = np.moveaxis(Q, (-2, -1), (0, 1)).copy()                         # (r, r, ...)
+    Z = np.moveaxis(U, (-2, -1), (0, 1)).copy()                          # (r, k, ...)
+    for k in range(Qt.shape[0]):
+        for j in range(k):
+            Z[k] -= Qt[k, j][None] * Z[j]
+        Z[k] /= Qt[k, k][None]
+    return np.moveaxis(Z, (0, 1), (-2, -1))
+
+
+def _direct_exchanged_values(criterion, M, F_out, a, F_in):
+    """Phi(M - a_i F_i^T F_i + a_i Phi_j^T Phi_j) by full evaluation, (m, P)."""
+    A_in = np.matmul(np.swapaxes(F_in, 1, 2), F_in)
+    out = np.empty((F_out.shape[0], F_in.shape[0]))
+    for i, (Fi, ai) in enumerate(zip(F_out, a)):
+        base = M - ai * (Fi.T @ Fi)
+        out[i] = criterion.value(base[None] + ai * A_in)
+    return out
+
+
 def condition_number(M):
     """Condition number of M after scaling it to unit diagonal (inf when singular)."""
     M = np.asarray(M, dtype=float)
@@ -144,6 +247,36 @@ class Criterion:
         if not np.isfinite(ref) or dmax <= 0:
             return 0.0
         return min(1.0, ref / dmax)
+
+    def exchanged_values(self, M, F_out, a, F_in):
+        r"""Values of every trial move :math:`\Phi(M - a_i F_i^T F_i + a_i \Phi_j^T \Phi_j)`.
+
+        Parameters
+        ----------
+        M : array, shape (n, n)
+        F_out : array, shape (m, r_out, n)
+            Rows of the measurements that leave (``a_i`` of them each).
+        a : array, shape (m,), > 0
+        F_in : array, shape (P, r_in, n)
+            Rows of the candidates that receive them.
+
+        Returns
+        -------
+        array, shape (m, P)
+            ``inf`` where :meth:`value` calls the trial singular. Low-rank
+            implementations (L, D) skip that test when M and :math:`B_i` are safely
+            regular: a move chosen from these values is to be confirmed with :meth:`value`.
+        """
+        M = np.asarray(M, dtype=float)
+        return _direct_exchanged_values(self, M, np.asarray(F_out, float), np.asarray(a, float),
+                                        np.asarray(F_in, float))
+
+    def added_values(self, M, F, b=1.0):
+        r""":math:`\Phi(M + b\, F_j^T F_j)` for every candidate j: array, shape (P,) (see
+        :meth:`exchanged_values`)."""
+        F = np.asarray(F, dtype=float)
+        zero = np.zeros((1, 1, F.shape[2]))
+        return self.exchanged_values(M, zero, np.array([float(b)]), F)[0]
 
     def spec_value(self, M):
         """Value in SPEC units (differs from :meth:`value` only for D in scaled coordinates)."""
@@ -185,6 +318,22 @@ class LCriterion(Criterion):
 
     def reference(self, M):
         return self.value(M)
+
+    def exchanged_values(self, M, F_out, a, F_in):
+        """See :meth:`Criterion.exchanged_values`; by :func:`low_rank_exchange` when M is regular."""
+        from scipy.linalg import solve_triangular
+
+        M = np.asarray(M, dtype=float)
+        F_out, F_in, a = np.asarray(F_out, float), np.asarray(F_in, float), np.asarray(a, float)
+        L, ok = batched_cholesky(M)
+        if not ok:
+            return _direct_exchanged_values(self, M, F_out, a, F_in)
+        H = solve_triangular(L, self.C, lower=True, check_finite=False)
+        _, dtrace, rows_ok = low_rank_exchange(L, F_out, a, F_in, H)
+        values = float(np.sum(H * H)) + dtrace
+        if not np.all(rows_ok):
+            values[~rows_ok] = _direct_exchanged_values(self, M, F_out[~rows_ok], a[~rows_ok], F_in)
+        return values
 
     def sensitivities(self, M, F):
         G, ok = self._G(M)
@@ -237,6 +386,31 @@ class DCriterion(Criterion):
 
     def reference(self, M):
         return float(self.p)
+
+    def exchanged_values(self, M, F_out, a, F_in):
+        """See :meth:`Criterion.exchanged_values`; by :func:`low_rank_exchange` on M and on its
+        nuisance block when both are regular."""
+        M = np.asarray(M, dtype=float)
+        F_out, F_in, a = np.asarray(F_out, float), np.asarray(F_in, float), np.asarray(a, float)
+        p = self.p
+        L, ok = batched_cholesky(M)
+        nuisance = M.shape[-1] > p
+        if nuisance:
+            Ln, okn = batched_cholesky(M[p:, p:])
+            ok = ok & okn
+        if not ok:
+            return _direct_exchanged_values(self, M, F_out, a, F_in)
+        phi = -2.0 * float(np.sum(np.log(np.diag(L))))
+        dlogdet, _, rows_ok = low_rank_exchange(L, F_out, a, F_in)
+        values = phi - dlogdet
+        if nuisance:
+            phi_n = 2.0 * float(np.sum(np.log(np.diag(Ln))))
+            dlogdet_n, _, rows_ok_n = low_rank_exchange(Ln, F_out[..., p:], a, F_in[..., p:])
+            values += phi_n + dlogdet_n
+            rows_ok = rows_ok & rows_ok_n
+        if not np.all(rows_ok):
+            values[~rows_ok] = _direct_exchanged_values(self, M, F_out[~rows_ok], a[~rows_ok], F_in)
+        return values
 
     def sensitivities(self, M, F):
         L, ok = batched_cholesky(M)

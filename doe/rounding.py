@@ -8,7 +8,8 @@ Efficient rounding (Pukelsheim and Rieder, 1992): on a support of s points,
 then one measurement at a time is added where :math:`n_j/w_j` is smallest
 or removed where :math:`(n_j - 1)/w_j` is largest until :math:`\sum n_i = N`.
 An exchange step then moves single measurements between candidates of a
-pool while the criterion improves (all moves evaluated at once, best first).
+pool while the criterion improves (all moves evaluated at once, best first,
+by low-rank updates of one factorisation of M per move).
 
 With a fixed number m of distinct poses (the paper's k x m strategy #2)
 the repeats are :math:`\lfloor N/m \rfloor` or one more, the poses start
@@ -100,8 +101,41 @@ def _pool_information(F):
     return np.matmul(np.swapaxes(F, 1, 2), F)            # (P, n, n)
 
 
-def exchange(A, criterion, counts, *, fixed_poses=False, max_moves=500, rtol=1e-10):
+def _rows_of_information(A, rtol=1e-12):
+    r"""Rows :math:`F_j` with :math:`F_j^T F_j = A_j` (eigen-decomposition; as many rows as the
+    largest rank, zero-padded): array, shape (P, r, n)."""
+    ev, U = np.linalg.eigh(np.asarray(A, dtype=float))             # ascending
+    keep = ev > rtol * np.maximum(ev[:, -1:], 1e-300)
+    r = max(1, int(np.max(np.sum(keep, axis=1))))
+    ev, U = np.where(keep, ev, 0.0)[:, -r:], U[:, :, -r:]
+    return np.swapaxes(U * np.sqrt(ev)[:, None, :], 1, 2)
+
+
+def _first_regular(criterion, trials, order, chunk=8):
+    """The first trial (in ``order``) whose full value is finite, as (position, value), or None.
+
+    ``trials(idx)`` builds the matrices (len(idx), n, n) of the moves ``order[idx]``; they are
+    evaluated in chunks that double in size (the first trial nearly always passes)."""
+    start = 0
+    while start < order.size:
+        idx = np.arange(start, min(order.size, start + chunk))
+        full = np.asarray(criterion.value(trials(idx)), dtype=float)
+        good = np.flatnonzero(np.isfinite(full))
+        if good.size:
+            return int(idx[good[0]]), float(full[good[0]])
+        start, chunk = idx[-1] + 1, 2 * chunk
+    return None
+
+
+def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=500, rtol=1e-10):
     r"""Exchange step on a pool of candidates.
+
+    Each move takes the best of all trial moves: :math:`a_i` measurements of design point i go
+    to candidate j (:math:`M - a_i A_i + a_i A_j`; :math:`a_i = 1`, or all the repeats of i
+    with ``fixed_poses``), or, with ``fixed_poses``, two poses swap their repeats. The values of
+    all trial moves come from one factorisation of M by low-rank updates
+    (:meth:`doe.criteria.Criterion.exchanged_values`); the chosen move is confirmed by a full
+    evaluation (which also rejects nearly singular matrices), the next best taken if it fails.
 
     Parameters
     ----------
@@ -110,6 +144,8 @@ def exchange(A, criterion, counts, *, fixed_poses=False, max_moves=500, rtol=1e-
     criterion : doe.criteria.Criterion
     counts : array of int, shape (P,)
         Starting exact design on the pool.
+    rows : array, shape (P, r, n), optional
+        The rows :math:`F_j` themselves (default: from an eigen-decomposition of A).
     fixed_poses : bool
         Keep the number of distinct poses and their repeat pattern: moves
         replace a pose by a pool candidate with the same repeats, or swap the
@@ -125,58 +161,80 @@ def exchange(A, criterion, counts, *, fixed_poses=False, max_moves=500, rtol=1e-
     value : float
     moves : int
     """
+    A = np.asarray(A, dtype=float)
+    F = _rows_of_information(A) if rows is None else np.asarray(rows, dtype=float)
     counts = np.asarray(counts, dtype=int).copy()
     M = np.einsum("j,jab->ab", counts.astype(float), A)
     value = float(criterion.value(M))
     moves = 0
-    P = counts.size
     while moves < max_moves:
-        best = (value, None)
         design = np.flatnonzero(counts > 0)
-        for i in design:
-            if fixed_poses:
-                r = counts[i]
-                base = M - r * A[i]
-                trial = base[None] + r * A
-                vals = np.asarray(criterion.value(trial), dtype=float)
-                vals[counts > 0] = np.inf                      # already in the design
-            else:
-                base = M - A[i]
-                trial = base[None] + A
-                vals = np.asarray(criterion.value(trial), dtype=float)
-                vals[i] = np.inf
-            j = int(np.argmin(vals))
-            if vals[j] < best[0]:
-                best = (float(vals[j]), ("move", i, j))
+        a = counts[design].astype(float) if fixed_poses else np.ones(design.size)
+        vals = np.array(criterion.exchanged_values(M, F[design], a, F), dtype=float)    # (m, P)
+        if fixed_poses:
+            vals[:, design] = np.inf                               # already in the design
+        else:
+            vals[np.arange(design.size), design] = np.inf
+        moves_i, moves_j = np.divmod(np.arange(vals.size), vals.shape[1])
+        kinds = np.zeros(vals.size, dtype=int)                     # 0: move, 1: swap
+        vals = vals.ravel()
         if fixed_poses and np.unique(counts[design]).size > 1:
-            # Swap the repeats of two poses with different counts.
-            for a in design:
-                for b in design:
-                    if counts[a] > counts[b]:
-                        delta = counts[a] - counts[b]
-                        Mt = M - delta * A[a] + delta * A[b]
-                        v = float(criterion.value(Mt))
-                        if v < best[0]:
-                            best = (v, ("swap", a, b))
-        v_new, move = best
-        if move is None or not np.isfinite(v_new) or \
-                (np.isfinite(value) and value - v_new <= rtol * abs(value)):
+            # Swap the repeats of two poses with different counts (full evaluation: few pairs).
+            pa, pb = np.meshgrid(design, design, indexing="ij")
+            sel = counts[pa] > counts[pb]
+            pa, pb = pa[sel], pb[sel]
+            delta = (counts[pa] - counts[pb]).astype(float)[:, None, None]
+            swap_vals = np.asarray(criterion.value(M[None] - delta * A[pa] + delta * A[pb]), dtype=float)
+            # Stable order after the moves: positions of design points a -> indices into design.
+            moves_i = np.concatenate([moves_i, np.searchsorted(design, pa)])
+            moves_j = np.concatenate([moves_j, pb])
+            kinds = np.concatenate([kinds, np.ones(pa.size, dtype=int)])
+            vals = np.concatenate([vals, swap_vals])
+        limit = value if np.isfinite(value) else np.inf
+        order = np.argsort(vals, kind="stable")
+        order = order[np.isfinite(vals[order]) & (vals[order] < limit)]
+
+        def trials(idx):
+            k = order[idx]
+            i, j = design[moves_i[k]], moves_j[k]
+            w = np.where(kinds[k] == 1, (counts[i] - counts[j]).astype(float), a[moves_i[k]])
+            return M[None] - w[:, None, None] * (A[i] - A[j])
+
+        found = _first_regular(criterion, trials, order)
+        if found is None:
             break
-        kind, i, j = move
-        if kind == "move" and fixed_poses:
+        pos, v_new = found
+        if np.isfinite(value) and value - v_new <= rtol * abs(value):
+            break
+        k = order[pos]
+        i, j = design[moves_i[k]], int(moves_j[k])
+        if kinds[k] == 1:
+            counts[i], counts[j] = counts[j], counts[i]
+        elif fixed_poses:
             counts[j], counts[i] = counts[i], 0
-        elif kind == "move":
+        else:
             counts[i] -= 1
             counts[j] += 1
-        else:
-            counts[i], counts[j] = counts[j], counts[i]
         M = np.einsum("j,jab->ab", counts.astype(float), A)
         value = float(criterion.value(M))
         moves += 1
     return counts, value, moves
 
 
-def greedy_design(A, criterion, repeats, *, distinct=True, regularization=1e-6):
+def _best_addition(criterion, M, F, A, r, exclude):
+    """Candidate j minimising Phi(M + r A_j) among those not excluded (low-rank values, the
+    choice confirmed by a full evaluation), or the largest trace when every trial is singular."""
+    vals = np.array(criterion.added_values(M, F, r), dtype=float)
+    vals[exclude] = np.inf
+    order = np.argsort(vals, kind="stable")
+    order = order[np.isfinite(vals[order])]
+    found = _first_regular(criterion, lambda idx: M[None] + r * A[order[idx]], order)
+    if found is not None:
+        return int(order[found[0]])
+    return int(np.argmax(np.where(exclude, -np.inf, np.trace(A, axis1=1, axis2=2))))
+
+
+def greedy_design(A, criterion, repeats, *, rows=None, distinct=True, regularization=1e-6):
     r"""Forward selection: add, one pose at a time, the candidate that most lowers
     :math:`\Phi(M + r_k A_j + \epsilon I)` (the small :math:`\epsilon` lets the first, singular
     steps be compared).
@@ -187,6 +245,8 @@ def greedy_design(A, criterion, repeats, *, distinct=True, regularization=1e-6):
     criterion : doe.criteria.Criterion
     repeats : sequence of int
         Repeats of the poses in the order they are added.
+    rows : array, shape (P, r, n), optional
+        The rows :math:`F_j` of :math:`A_j = F_j^T F_j` (default: from A).
     distinct : bool
         Whether a candidate may be chosen once only.
     regularization : float
@@ -196,16 +256,14 @@ def greedy_design(A, criterion, repeats, *, distinct=True, regularization=1e-6):
     -------
     counts : array of int, shape (P,)
     """
+    A = np.asarray(A, dtype=float)
+    F = _rows_of_information(A) if rows is None else np.asarray(rows, dtype=float)
     P, n, _ = A.shape
     eps = regularization * float(np.mean(np.trace(A, axis1=1, axis2=2))) / n
     counts = np.zeros(P, dtype=int)
     M = eps * np.eye(n)
     for r in repeats:
-        vals = np.asarray(criterion.value(M[None] + r * A), dtype=float)
-        if distinct:
-            vals[counts > 0] = np.inf
-        j = int(np.argmin(vals)) if np.any(np.isfinite(vals)) else int(np.argmax(np.where(
-            counts > 0 if distinct else np.zeros(P, bool), -np.inf, np.trace(A, axis1=1, axis2=2))))
+        j = _best_addition(criterion, M, F, A, r, (counts > 0) if distinct else np.zeros(P, bool))
         counts[j] += r
         M = M + r * A[j]
     return counts
@@ -242,6 +300,7 @@ def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_mo
     -------
     ExactDesign, or list of ExactDesign
     """
+    F_pool = np.asarray(F_pool, dtype=float)
     A = _pool_information(F_pool)
     w = np.asarray(weights_pool, dtype=float)
     w = w / w.sum()
@@ -249,7 +308,7 @@ def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_mo
     starts = []
     if poses is None:
         starts.append(efficient_rounding(w, N))
-        starts.append(greedy_design(A, criterion, [1] * N, distinct=False))
+        starts.append(greedy_design(A, criterion, [1] * N, rows=F_pool, distinct=False))
     else:
         pattern = repeat_pattern(N, poses)
         order = np.argsort(-w, kind="stable")
@@ -260,17 +319,14 @@ def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_mo
             # Fewer support points than poses: complete greedily.
             M = np.einsum("j,jab->ab", counts.astype(float), A)
             for r in pattern[heaviest.size:]:
-                vals = np.asarray(criterion.value(M[None] + r * A), dtype=float)
-                vals[counts > 0] = np.inf
-                j = int(np.argmin(vals)) if np.any(np.isfinite(vals)) else \
-                    int(np.argmax(np.where(counts > 0, -np.inf, np.trace(A, axis1=1, axis2=2))))
+                j = _best_addition(criterion, M, F_pool, A, r, counts > 0)
                 counts[j] = r
                 M = M + r * A[j]
         starts.append(counts)
-        starts.append(greedy_design(A, criterion, pattern, distinct=True))
+        starts.append(greedy_design(A, criterion, pattern, rows=F_pool, distinct=True))
     designs = []
     for counts in starts:
-        counts, value, moves = exchange(A, criterion, counts, fixed_poses=poses is not None,
+        counts, value, moves = exchange(A, criterion, counts, rows=F_pool, fixed_poses=poses is not None,
                                         max_moves=max_moves)
         keep = np.flatnonzero(counts > 0)
         keep = keep[np.argsort(-counts[keep], kind="stable")]

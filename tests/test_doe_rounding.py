@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from doe.criteria import LCriterion, information
+from doe.criteria import DCriterion, LCriterion, information, make_criterion
 from doe.optimal_design import minimum_poses, tradeoff_poses
 from doe.rounding import efficient_rounding, exact_design, exchange, repeat_pattern
 from model import load_robot
@@ -116,3 +116,120 @@ def test_rank_argument_is_tight_for_kr270():
 def test_tradeoff_poses_for_18_measurements():
     assert tradeoff_poses(18, 5) == [5, 6, 9, 18]
     assert tradeoff_poses(12, 3) == [3, 4, 6, 12]
+
+
+def _full_trial_values(crit, M, F_out, a, F_in):
+    """Phi(M - a_i F_i^T F_i + a_i Phi_j^T Phi_j) recomputed from scratch, one matrix at a time."""
+    out = np.empty((F_out.shape[0], F_in.shape[0]))
+    for i in range(F_out.shape[0]):
+        for j in range(F_in.shape[0]):
+            out[i, j] = float(crit.value(M - a[i] * F_out[i].T @ F_out[i] + a[i] * F_in[j].T @ F_in[j]))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_low_rank_trial_values_equal_full_recomputation(seed):
+    # The exchange's values of every move (Woodbury on one factorisation of M) against the criterion
+    # evaluated on each trial matrix; L (test-pose, A) and D with a nuisance block, weights 1 and r_i.
+    rng = np.random.default_rng(seed)
+    n, p, rows = 12, 7, 3
+    F = rng.standard_normal((30, rows, n)) * np.exp(rng.uniform(-1, 1, n))
+    design = rng.choice(30, 8, replace=False)
+    a = rng.integers(1, 4, design.size).astype(float)
+    M = np.einsum("i,ira,irb->ab", 2 * a, F[design], F[design])          # 2 a_i measurements each
+    for crit in (LCriterion(rng.standard_normal((n, 3))), make_criterion("A", n_parameters=p, scale=np.ones(n)),
+                 DCriterion(p), DCriterion(n)):
+        for weights in (np.ones(design.size), a):
+            low = crit.exchanged_values(M, F[design], weights, F)
+            full = _full_trial_values(crit, M, F[design], weights, F)
+            assert np.all(np.isfinite(full))
+            assert low == pytest.approx(full, rel=1e-9), crit.name
+        added = crit.added_values(M, F, 2.5)
+        direct = [float(crit.value(M + 2.5 * Fj.T @ Fj)) for Fj in F]
+        assert added == pytest.approx(direct, rel=1e-9)
+
+
+def test_low_rank_values_fall_back_where_a_removal_makes_M_singular():
+    # Four poses of 3 rows for n = 12: removing any leaves M singular (the update is flagged and
+    # the row evaluated in full); adding one of the other three back keeps it singular (inf).
+    from doe.criteria import low_rank_exchange
+
+    rng = np.random.default_rng(7)
+    F = rng.standard_normal((20, 3, 12))
+    M = information(F[:4], np.ones(4))
+    crit = LCriterion(rng.standard_normal((12, 2)))
+    a = np.ones(4)
+    assert not np.any(low_rank_exchange(np.linalg.cholesky(M), F[:4], a, F)[2])
+    low = crit.exchanged_values(M, F[:4], a, F)
+    full = _full_trial_values(crit, M, F[:4], a, F)
+    assert np.array_equal(np.isfinite(low), np.isfinite(full))
+    singular = ~np.isfinite(full)
+    assert np.array_equal(singular[:, :4], ~np.eye(4, dtype=bool)) and not np.any(singular[:, 4:])
+    assert low[~singular] == pytest.approx(full[~singular], rel=1e-9)
+    # A singular M itself: every value from the full evaluation.
+    M3 = information(F[:3], np.ones(3))
+    assert np.array_equal(crit.exchanged_values(M3, F[:2], a[:2], F), _full_trial_values(crit, M3, F[:2], a[:2], F))
+
+
+def test_rows_of_information_reproduce_the_matrices():
+    from doe.rounding import _rows_of_information
+
+    rng = np.random.default_rng(8)
+    F = rng.standard_normal((10, 2, 5))
+    A = np.einsum("kra,krb->kab", F, F)
+    R = _rows_of_information(A)
+    assert R.shape[1] == 2
+    assert np.einsum("kra,krb->kab", R, R) == pytest.approx(A, abs=1e-12)
+
+
+class _ForbiddenCorner(LCriterion):
+    """An L-criterion whose full value calls every M with M[0, 0] above a limit singular; its
+    low-rank exchange values (inherited) know nothing of that."""
+
+    def __init__(self, C, limit):
+        super().__init__(C)
+        self.limit = limit
+
+    def value(self, M):
+        v = np.asarray(super().value(M), dtype=float)
+        return np.where(np.asarray(M)[..., 0, 0] > self.limit, np.inf, v)
+
+
+def test_exchange_confirms_moves_with_the_full_value():
+    # Moves into the forbidden corner look best by their low-rank values: the exchange must not
+    # take them, and must end where no single move improves the full value.
+    rng = np.random.default_rng(9)
+    F = rng.standard_normal((9, 2, 3))
+    F[:3, :, 0] *= 4.0                                        # strong in x_0: the best, forbidden
+    A = np.einsum("kra,krb->kab", F, F)
+    C = rng.standard_normal((3, 2))
+    limit = float(np.sort(A[:, 0, 0])[-4] * 2 + np.sort(A[:, 0, 0])[0])
+    crit = _ForbiddenCorner(C, limit)
+    ex = exact_design(F, np.arange(9), np.full(9, 1 / 9), crit, 3)
+    counts = np.zeros(9)
+    counts[ex.indices] = ex.repeats
+    M = np.einsum("k,kab->ab", counts, A)
+    assert M[0, 0] <= limit and ex.measurements == 3
+    assert ex.value == pytest.approx(float(crit.value(M)), rel=1e-12)
+    design = np.flatnonzero(counts)
+    low = crit.exchanged_values(M, F[design], np.ones(design.size), F)
+    full = _full_trial_values(crit, M, F[design], np.ones(design.size), F)
+    assert np.min(low) < ex.value                             # a forbidden move looks better ...
+    assert np.min(full) >= ex.value * (1 - 1e-10)             # ... and no allowed move is
+
+
+@pytest.mark.parametrize("fixed_poses", [False, True])
+def test_exchange_with_rows_or_matrices_agree(fixed_poses):
+    rng = np.random.default_rng(10)
+    F = rng.standard_normal((40, 3, 6))
+    A = np.einsum("kra,krb->kab", F, F)
+    counts = np.zeros(40, dtype=int)
+    counts[[0, 1, 2, 3]] = [3, 2, 2, 1]
+    for crit in (LCriterion(rng.standard_normal((6, 2))), DCriterion(4)):
+        by_rows = exchange(A, crit, counts, rows=F, fixed_poses=fixed_poses)
+        by_matrices = exchange(A, crit, counts, fixed_poses=fixed_poses)
+        assert np.array_equal(by_rows[0], by_matrices[0])
+        assert by_rows[1] == pytest.approx(by_matrices[1], rel=1e-12)
+        new = by_rows[0]
+        assert by_rows[1] == pytest.approx(float(crit.value(np.einsum("k,kab->ab", new.astype(float), A))),
+                                           rel=1e-12)
