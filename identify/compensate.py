@@ -473,6 +473,7 @@ def compensate(model, q, *, position_only=False, max_iterations=50, position_tol
         raise TargetError(int(k), f"the identified robot cannot reach the nominal {what} "
                                   f"(error {err_p[k]:.3g} mm, {np.degrees(err_r[k]):.3g} deg after "
                                   f"{max_iterations} iterations){hint}")
+    qc = _wrap_into_limits(nominal, qc)
     if check_limits:
         inside = nominal.within_limits(qc)
         for k in np.flatnonzero(~inside):
@@ -481,6 +482,22 @@ def compensate(model, q, *, position_only=False, max_iterations=50, position_tol
         _check_singular(identified, qc, position_only, rank, singular_tolerance, orientation_length,
                         "corrected joints")
     return CompensationResult(qc, q, err_p, np.degrees(err_r), iterations)
+
+
+def _wrap_into_limits(robot, q):
+    """A revolute joint pushed past a limit by the correction (179.999 -> 180.017 deg) is the same
+    pose 360 deg away: take that one when it is inside the limits."""
+    q = q.copy()
+    lim = robot.joint_limits
+    for j, kind in enumerate(robot.joint_types):
+        if kind != "revolute":
+            continue
+        for shift in (-360.0, 360.0):
+            moved = q[:, j] + shift
+            outside = (q[:, j] < lim[j, 0] - 1e-9) | (q[:, j] > lim[j, 1] + 1e-9)
+            fits = (moved >= lim[j, 0] - 1e-9) & (moved <= lim[j, 1] + 1e-9)
+            q[outside & fits, j] = moved[outside & fits]
+    return q
 
 
 def _limits_message(robot, qk, what):

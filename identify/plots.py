@@ -7,12 +7,11 @@
 """
 
 import io
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from model.cli_support import write_bytes_atomic
 from model.errors import UserError
 
 __all__ = ["render_plots", "write_plots", "require_matplotlib"]
@@ -89,16 +88,6 @@ def write_plots(directory, pngs):
     written = []
     for name, data in pngs.items():
         path = directory / name
-        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", dir=directory)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        write_bytes_atomic(path, data)
         written.append(path)
     return written

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .errors import UserError
 
-__all__ = ["OneLineArgumentParser", "run_command", "write_text_atomic", "parse_names", "parse_joint_values"]
+__all__ = ["OneLineArgumentParser", "run_command", "write_text_atomic", "write_bytes_atomic", "parse_names", "parse_joint_values"]
 
 
 class OneLineArgumentParser(argparse.ArgumentParser):
@@ -26,6 +26,12 @@ def run_command(function, args, prog):
     """
     try:
         status = function(args)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # The reader went away (``| head``): not an error of ours, and no traceback at exit.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
     except UserError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
@@ -37,6 +43,25 @@ def run_command(function, args, prog):
 
 def write_text_atomic(path, text):
     """Write ``text`` to ``path`` whole or not at all (temporary file + rename)."""
+    write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def _file_mode(path):
+    """Mode a new file gets under the current umask, or the mode of the file it replaces."""
+    try:
+        return path.stat().st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
+def write_bytes_atomic(path, data):
+    """Write ``data`` to ``path`` whole or not at all (temporary file + rename).
+
+    The file gets the permissions an ordinary write would give it (``mkstemp``'s
+    temporary is 0600), or keeps those of the file it replaces.
+    """
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
@@ -48,8 +73,9 @@ def write_text_atomic(path, text):
     except OSError as e:
         raise UserError(f"{path}: cannot write ({e.strerror or e})") from None
     try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.chmod(tmp, _file_mode(path))
         os.replace(tmp, path)
     except BaseException as e:
         try:

@@ -46,17 +46,17 @@ def vector_from_rotation(R):
     """
     R = np.asarray(R, dtype=float)
     cos_theta = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos_theta)
     axis_sin = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    theta = np.arctan2(np.linalg.norm(axis_sin), cos_theta)   # better conditioned than arccos
     if theta < 1e-6:
         return axis_sin  # sin(theta) k ~ theta k
     if np.pi - theta > 1e-4:
         return axis_sin * (theta / np.sin(theta))
-    # Near pi: axis from the symmetric part, sign from the antisymmetric part.
-    B = (R + np.eye(3)) / 2.0
-    k = np.sqrt(np.clip(np.diag(B), 0.0, None))
-    i = int(np.argmax(k))
-    k = B[i] / k[i]
+    # Near pi: axis from the symmetric part, k k^T = (R + R^T - 2 cos(theta) I) / (2 (1 - cos(theta))),
+    # sign from the antisymmetric part.
+    B = (R + R.T - 2.0 * cos_theta * np.eye(3)) / (2.0 * (1.0 - cos_theta))
+    i = int(np.argmax(np.diag(B)))
+    k = B[i] / np.sqrt(max(B[i, i], 1e-300))
     k /= np.linalg.norm(k)
     if np.dot(k, axis_sin) < 0:
         k = -k

@@ -12,14 +12,20 @@ from .rotations import skew
 __all__ = ["rigid_fit", "moved_tcp", "tcp_sensitivity"]
 
 
-def rigid_fit(source_points, target_points):
+def rigid_fit(source_points, target_points, collinear_tolerance=1e-9):
     r"""Least-squares rigid motion (Kabsch/Horn) with :math:`y \approx t + R x`.
 
     .. math:: \min_{R, t} \sum_j \| y_j - t - R x_j \|^2
 
+    For collinear points (two, say) the rotation about their line is not
+    determined: the smallest rotation carrying one line onto the other is taken.
+
     Parameters
     ----------
     source_points, target_points : array, shape (n, 3), [mm]
+    collinear_tolerance : float
+        Points count as collinear when the second singular value of their
+        cross-covariance is below this fraction of the first.
 
     Returns
     -------
@@ -32,10 +38,33 @@ def rigid_fit(source_points, target_points):
     if x.shape[0] < 2:
         return np.eye(3), cy - cx
     H = (x - cx).T @ (y - cy)
-    U, _, Vt = np.linalg.svd(H)
+    U, s, Vt = np.linalg.svd(H)
+    if s[0] <= 1e-12 * max(1.0, float(np.sum((x - cx) ** 2))):
+        return np.eye(3), cy - cx                      # coincident points: translation only
+    if s[1] <= collinear_tolerance * s[0]:
+        # Collinear points (or two): the rotation about their line is undetermined; take the
+        # smallest rotation carrying the nominal line onto the estimated one (as the
+        # pseudo-inverse of tcp_sensitivity does to first order).
+        R = _smallest_rotation(U[:, 0], Vt[0])
+        return R, cy - R @ cx
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
     R = Vt.T @ D @ U.T
     return R, cy - R @ cx
+
+
+def _smallest_rotation(a, b):
+    r"""Rotation of least angle taking unit vector ``a`` onto unit vector ``b`` (Rodrigues)."""
+    from .rotations import rotation_from_vector
+
+    axis = np.cross(a, b)
+    sin_angle = np.linalg.norm(axis)
+    cos_angle = float(np.dot(a, b))
+    if sin_angle < 1e-15:
+        if cos_angle > 0:
+            return np.eye(3)
+        perpendicular = np.cross(a, np.eye(3)[int(np.argmin(np.abs(a)))])
+        return rotation_from_vector(np.pi * perpendicular / np.linalg.norm(perpendicular))
+    return rotation_from_vector(axis / sin_angle * np.arctan2(sin_angle, cos_angle))
 
 
 def moved_tcp(nominal_points, nominal_tcp, estimated_points):

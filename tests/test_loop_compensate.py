@@ -299,3 +299,15 @@ def test_targets_with_a_bom_are_read_and_radian_targets_warn(tmp_path, kr270, ca
     warn = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
     assert len(warn) == 1 and warn[0].startswith("python -m identify compensate: warning: ")
     assert str(targets) in warn[0] and "radians" in warn[0]
+
+
+def test_correction_across_plus_minus_180_deg_wraps_instead_of_failing(kr270):
+    # q1 or q6 at the +-180 deg limit: a correction past it is the same pose 360 deg away.
+    truth, m = _true_model(kr270, seed=4)
+    true_robot = truth.true_robot()
+    targets = np.array([[s1 * 179.9995, -60.0, 80.0, 20.0, 40.0, s6 * 179.9995]
+                        for s1 in (1, -1) for s6 in (1, -1)])
+    r = compensate(m, targets)
+    assert np.all(kr270.within_limits(r.q))
+    assert np.any(np.abs(r.q[:, [0, 5]]) < 179.99)         # at least one joint did wrap
+    np.testing.assert_allclose(_tcp(true_robot, r.q), _tcp(kr270, targets), atol=1e-6)
