@@ -9,7 +9,36 @@ import numpy as np
 from model.cli_support import parse_joint_values, parse_names, write_text_atomic
 from model.errors import UserError
 
-__all__ = ["run", "evaluation_document"]
+__all__ = ["run", "evaluation_document", "monte_carlo_warnings"]
+
+
+def _finite(x):
+    """JSON has no NaN: non-finite numbers (e.g. a CI from one trial) are null."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def monte_carlo_warnings(result, max_failure_fraction=0.01):
+    """Warnings on a Monte-Carlo result that would otherwise pass unnoticed.
+
+    * failed trials (identification or compensation failed) are the worst ones, so
+      leaving them out biases ``mc_rho0`` low;
+    * a predicted rho0 outside the Monte-Carlo 95% interval means the linearised
+      prediction does not hold for this plan (e.g. a nearly singular plan whose
+      accuracy rests on the nominal geometry).
+    """
+    out = []
+    if result.failures > max_failure_fraction * result.trials:
+        out.append(f"{result.failures} of {result.trials} trials failed and are left out: "
+                   "the Monte-Carlo rho0 is then biased low")
+    lo, hi = result.mc_ci95
+    if np.isfinite(lo) and np.isfinite(hi) and not lo <= result.rho0 <= hi:
+        out.append(f"the predicted rho0 {result.rho0:.6g} mm lies outside the Monte-Carlo 95% interval "
+                   f"[{lo:.6g}, {hi:.6g}] mm: the linearised prediction does not hold for this plan "
+                   "(nearly singular, or deviations too large for it)")
+    return out
 
 
 def evaluation_document(result, *, robot, plan, plan_path, test_poses, sigma, known, fix, seed,
@@ -29,12 +58,12 @@ def evaluation_document(result, *, robot, plan, plan_path, test_poses, sigma, kn
     }
     if result.trials:
         doc.update({
-            "mc_rho0": result.mc_rho0,
-            "mc_ci95": list(result.mc_ci95),
+            "mc_rho0": _finite(result.mc_rho0),
+            "mc_ci95": [_finite(v) for v in result.mc_ci95],
             "trials": result.trials,
             "failures": result.failures,
-            "uncompensated_rms": result.uncompensated_rms,
-            "mc_rho0_per_test_pose": [float(v) for v in np.sqrt(np.nanmean(result.errors ** 2, axis=0))],
+            "uncompensated_rms": _finite(result.uncompensated_rms),
+            "mc_rho0_per_test_pose": [_finite(v) for v in np.sqrt(np.nanmean(result.errors ** 2, axis=0))],
             "compensation": "position-only" if result.position_only else "full pose",
             "deviation_std": list(deviation_std),
             "seed": seed,
@@ -78,15 +107,20 @@ def run(args):
     print(f"plan {args.plan}: {plan.measurements} measurements, {plan.poses} poses, sigma {args.sigma} mm")
     print(f"rho0 predicted       {result.rho0:.6f} mm")
     if result.trials:
+        if result.failures >= result.trials:
+            raise UserError(f"{args.plan}: every one of the {result.trials} Monte-Carlo trials failed "
+                            "(identification or compensation); check --sigma and the plan")
         lo, hi = result.mc_ci95
         print(f"rho0 Monte Carlo     {result.mc_rho0:.6f} mm  (95% CI {lo:.6f} to {hi:.6f}, "
               f"{result.trials} trials, {result.mc_rho0 / result.rho0 - 1:+.1%} vs predicted)")
         print(f"uncompensated error  {result.uncompensated_rms:.6f} mm RMS")
         if result.failures:
             print(f"failed trials        {result.failures} (left out)", file=sys.stderr)
+        for message in monte_carlo_warnings(result):
+            print(f"python -m doe evaluate: warning: {message}", file=sys.stderr)
     if args.report:
         doc = evaluation_document(result, robot=robot, plan=plan, plan_path=args.plan, test_poses=test_poses,
                                   sigma=args.sigma, known=known, fix=fix, seed=args.seed,
                                   deviation_std=DEFAULT_DEVIATION_STD)
-        write_text_atomic(args.report, json.dumps(doc, indent=2) + "\n")
+        write_text_atomic(args.report, json.dumps(doc, indent=2, allow_nan=False) + "\n")
     return 0

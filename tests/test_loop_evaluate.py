@@ -177,3 +177,31 @@ def test_cli_plan_in_radians_warns(tmp_path, capsys):
     warn = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
     assert len(warn) == 1 and warn[0].startswith("python -m doe evaluate: warning: ")
     assert str(plan) in warn[0] and "radians" in warn[0]
+
+
+def test_monte_carlo_warnings_flag_failures_and_a_prediction_outside_the_interval():
+    from doe.evaluate import EvaluationResult
+    from doe.evaluate_command import monte_carlo_warnings
+
+    fine = EvaluationResult(rho0=1.0, trials=1000, mc_rho0=1.01, mc_ci95=(0.97, 1.05), failures=3)
+    assert monte_carlo_warnings(fine) == []
+    failing = EvaluationResult(rho0=1.0, trials=1000, mc_rho0=1.01, mc_ci95=(0.97, 1.05), failures=20)
+    assert any("20 of 1000 trials failed" in m for m in monte_carlo_warnings(failing))
+    optimistic = EvaluationResult(rho0=3.5, trials=200, mc_rho0=43.1, mc_ci95=(37.8, 47.8))
+    assert any("outside the Monte-Carlo 95% interval" in m for m in monte_carlo_warnings(optimistic))
+    one_trial = EvaluationResult(rho0=1.0, trials=1, mc_rho0=1.2, mc_ci95=(float("nan"), float("nan")))
+    assert monte_carlo_warnings(one_trial) == []
+
+
+def test_one_trial_report_is_valid_json(tmp_path, capsys):
+    import json
+
+    from doe.__main__ import main
+
+    plan = tmp_path / "plan.csv"
+    plan.write_text("pose,q1,q2,repeats\n1,0,45.556,1\n2,0,-45.556,1\n")
+    report = tmp_path / "ev.json"
+    assert main(["evaluate", str(plan), "--robot", "planar2r", "--sigma", "1", "--trials", "1",
+                 "--report", str(report)]) == 0
+    doc = json.loads(report.read_text(), parse_constant=lambda c: pytest.fail(f"{c} in evaluate.json"))
+    assert doc["trials"] == 1 and doc["mc_ci95"] == [None, None] and doc["mc_rho0"] > 0
