@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.cli_support import parse_joint_values, parse_names, write_text_atomic
+from model.cli_support import parse_joint_values, parse_names, write_files_atomic
 from model.errors import UserError
 
 __all__ = ["run", "summary_lines"]
@@ -130,12 +130,7 @@ def run(args):
                          "poses": target["poses"], "achieved_rho0": target["rho0"]}
     plan_text = plan_to_csv(result.plan)
     report_text = json.dumps(doc, indent=2) + "\n"
-    write_text_atomic(out_plan, plan_text)
-    try:
-        write_text_atomic(out_report, report_text)
-    except BaseException:
-        # Whole or not at all: do not leave a plan without its report.
-        out_plan.unlink(missing_ok=True)
-        raise
+    # Whole or not at all: a failed report leaves the previous plan as it was.
+    write_files_atomic([(out_plan, plan_text), (out_report, report_text)])
     print(f"wrote {out_plan} and {out_report} ({result.time_s:.1f} s)")
     return 0

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from model.cli_support import write_text_atomic
+from model.cli_support import write_files_atomic
 from model.errors import UserError
 
-__all__ = ["run", "parse_number_list", "check_output_paths", "write_outputs"]
+__all__ = ["run", "parse_number_list", "check_output_paths"]
 
 
 def parse_number_list(text, count, flag, what):
@@ -50,34 +50,6 @@ def _same_file(a, b):
     return a.resolve() == b.resolve()
 
 
-def write_outputs(files):
-    """Write every ``(path, text)`` whole, or leave the files as they were before the call.
-
-    Each file is written by :func:`model.cli_support.write_text_atomic`; when a
-    later one fails, the files written before it are put back: removed when
-    this call created them, else rewritten with their previous content.
-    """
-    written = []
-    try:
-        for path, text in files:
-            previous = None
-            if os.path.isfile(path):
-                with open(path, newline="") as f:
-                    previous = f.read()
-            write_text_atomic(path, text)
-            written.append((path, previous))
-    except BaseException:
-        for path, previous in reversed(written):
-            try:
-                if previous is None:
-                    os.unlink(path)
-                else:
-                    write_text_atomic(path, previous)
-            except (OSError, UserError):
-                pass
-        raise
-
-
 def run(args):
     from model import load_robot
 
@@ -115,7 +87,7 @@ def run(args):
         doc = truth_document(truth)
         doc["simulation"].update({"plan": str(args.plan), "seed": args.seed})
         truth_text = json.dumps(doc, indent=2) + "\n"
-    write_outputs([(args.output, csv_text)] + ([(args.truth, truth_text)] if truth_text is not None else []))
+    write_files_atomic([(args.output, csv_text)] + ([(args.truth, truth_text)] if truth_text is not None else []))
     print(f"{args.output}: {measurements.n_configs} measurements, {measurements.n_rows} points "
           f"({truth.info['rows_dropped']} missing), {len(measurements.station_ids)} station(s), {noise}"
           + (f"; true values in {args.truth}" if args.truth else ""))

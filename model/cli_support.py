@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .errors import UserError
 
-__all__ = ["OneLineArgumentParser", "run_command", "write_text_atomic", "write_bytes_atomic", "parse_names", "parse_joint_values"]
+__all__ = ["OneLineArgumentParser", "run_command", "write_text_atomic", "write_bytes_atomic", "write_files_atomic", "parse_names", "parse_joint_values"]
 
 
 class OneLineArgumentParser(argparse.ArgumentParser):
@@ -84,6 +84,34 @@ def write_bytes_atomic(path, data):
             pass
         if isinstance(e, OSError):
             raise UserError(f"{path}: cannot write ({e.strerror or e})") from None
+        raise
+
+
+def write_files_atomic(files):
+    """Write every ``(path, text)`` whole, or leave the files as they were before the call.
+
+    Each file is written by :func:`write_text_atomic`; when a
+    later one fails, the files written before it are put back: removed when
+    this call created them, else rewritten with their previous content.
+    """
+    written = []
+    try:
+        for path, text in files:
+            previous = None
+            if os.path.isfile(path):
+                with open(path, newline="") as f:
+                    previous = f.read()
+            write_text_atomic(path, text)
+            written.append((path, previous))
+    except BaseException:
+        for path, previous in reversed(written):
+            try:
+                if previous is None:
+                    os.unlink(path)
+                else:
+                    write_text_atomic(path, previous)
+            except (OSError, UserError):
+                pass
         raise
 
 

@@ -158,3 +158,24 @@ def test_candidates_file_in_radians_is_warned(tmp_path, capsys):
     deg.write_text("q1,q2\n" + "\n".join(f"{a:.6f},{b:.6f}" for a, b in np.degrees(q)) + "\n")
     status = main(argv + ["--candidates-file", str(deg), "-o", str(plan), "--report", str(report)])
     assert status == 0 and capsys.readouterr().err == ""
+
+
+def test_failed_report_write_leaves_the_previous_plan_as_it_was(tmp_path, capsys, monkeypatch):
+    import model.cli_support as cli
+    from doe.__main__ import main as doe_main
+    from model.errors import UserError
+
+    plan, report = tmp_path / "plan.csv", tmp_path / "design.json"
+    plan.write_text("an older plan\n")
+    real = cli.write_text_atomic
+
+    def failing(path, text):
+        if str(path) == str(report):
+            raise UserError(f"{path}: cannot write (disk full)")
+        real(path, text)
+
+    monkeypatch.setattr(cli, "write_text_atomic", failing)
+    status = doe_main(["design", "--robot", "planar2r", "--measurements", "2", "--candidates", "200",
+                       "-o", str(plan), "--report", str(report)])
+    assert status == 2 and "disk full" in capsys.readouterr().err
+    assert plan.read_text() == "an older plan\n" and not report.exists()

@@ -212,7 +212,7 @@ def test_cli_output_paths_are_checked_before_anything_is_written(tmp_path, capsy
 
 
 def test_cli_a_failing_truth_write_removes_the_measurement_file_it_created(tmp_path, capsys, monkeypatch):
-    import doe.simulate_command as command
+    import model.cli_support as command   # write_files_atomic writes through it
     from model.errors import UserError
 
     plan_path = tmp_path / "plan.csv"
