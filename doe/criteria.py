@@ -239,6 +239,12 @@ class Criterion:
     def reference(self, M):
         raise NotImplementedError
 
+    def sensitivity_matrix(self, M):
+        r"""Q with :math:`d_i = \langle F_i^T F_i, Q\rangle` for every candidate, when the
+        sensitivities are linear in :math:`F_i^T F_i` (L, D): array, shape (n, n), symmetric;
+        None when they are not (E), or when M is singular."""
+        return None
+
     def efficiency(self, M, F):
         """Lower bound on Phi-efficiency: ``reference(M) / max_i d_i`` (see subclasses)."""
         d = self.sensitivities(M, F)
@@ -335,6 +341,11 @@ class LCriterion(Criterion):
             values[~rows_ok] = _direct_exchanged_values(self, M, F_out[~rows_ok], a[~rows_ok], F_in)
         return values
 
+    def sensitivity_matrix(self, M):
+        r""":math:`Q = M^{-1} C C^T M^{-1}` (:math:`d_i = \|F_i M^{-1} C\|_F^2`), None when M is singular."""
+        G, ok = self._G(M)
+        return G @ G.T if ok else None
+
     def sensitivities(self, M, F):
         G, ok = self._G(M)
         if not ok:
@@ -411,6 +422,20 @@ class DCriterion(Criterion):
         if not np.all(rows_ok):
             values[~rows_ok] = _direct_exchanged_values(self, M, F_out[~rows_ok], a[~rows_ok], F_in)
         return values
+
+    def sensitivity_matrix(self, M):
+        r""":math:`Q = M^{-1} - \mathrm{diag}(0, M_{nn}^{-1})`, None when M is singular."""
+        L, ok = batched_cholesky(M)
+        if not ok:
+            return None
+        n = L.shape[0]
+        Linv = np.linalg.inv(L)
+        Q = Linv.T @ Linv
+        if n > self.p:
+            Ln, _ = batched_cholesky(M[self.p:, self.p:])
+            Lninv = np.linalg.inv(Ln)
+            Q[self.p:, self.p:] -= Lninv.T @ Lninv
+        return 0.5 * (Q + Q.T)
 
     def sensitivities(self, M, F):
         L, ok = batched_cholesky(M)

@@ -111,31 +111,43 @@ def _rows_of_information(A, rtol=1e-12):
     return np.swapaxes(U * np.sqrt(ev)[:, None, :], 1, 2)
 
 
-def _first_regular(criterion, trials, order, chunk=8):
-    """The first trial (in ``order``) whose full value is finite, as (position, value), or None.
+def _best_confirmed(criterion, trials, values, limit, tie_rtol, chunk=8):
+    """The trial with the best full value among the best by ``values``, as (index, value), or None.
 
-    ``trials(idx)`` builds the matrices (len(idx), n, n) of the moves ``order[idx]``; they are
-    evaluated in chunks that double in size (the first trial nearly always passes)."""
-    start = 0
+    The trials whose (low-rank) values lie within ``tie_rtol`` (relative) of the best are
+    evaluated in full (``trials(idx)`` builds their matrices, (len(idx), n, n)) and the best
+    finite full value wins, the lowest index among equal ones; when all of them are singular,
+    the next ones are taken, in groups doubling from ``chunk``. Only trials below ``limit``
+    count."""
+    order = np.argsort(values, kind="stable")
+    order = order[np.isfinite(values[order]) & (values[order] < limit)]
+    sorted_values = values[order]
+    start, size = 0, 1
     while start < order.size:
-        idx = np.arange(start, min(order.size, start + chunk))
-        full = np.asarray(criterion.value(trials(idx)), dtype=float)
-        good = np.flatnonzero(np.isfinite(full))
-        if good.size:
-            return int(idx[good[0]]), float(full[good[0]])
-        start, chunk = idx[-1] + 1, 2 * chunk
+        v0 = sorted_values[start]
+        window = tie_rtol * max(abs(v0), abs(limit) if np.isfinite(limit) else 0.0)
+        stop = max(start + size, int(np.searchsorted(sorted_values, v0 + window, side="right")))
+        group = np.sort(order[start:stop])
+        full = np.asarray(criterion.value(trials(group)), dtype=float)
+        full = np.where(full < limit, full, np.inf)
+        if np.any(np.isfinite(full)):
+            k = int(np.argmin(full))
+            return int(group[k]), float(full[k])
+        start, size = stop, max(chunk, 2 * size)
     return None
 
 
-def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=500, rtol=1e-10):
+def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=500, rtol=1e-10, tie_rtol=1e-9):
     r"""Exchange step on a pool of candidates.
 
     Each move takes the best of all trial moves: :math:`a_i` measurements of design point i go
     to candidate j (:math:`M - a_i A_i + a_i A_j`; :math:`a_i = 1`, or all the repeats of i
     with ``fixed_poses``), or, with ``fixed_poses``, two poses swap their repeats. The values of
     all trial moves come from one factorisation of M by low-rank updates
-    (:meth:`doe.criteria.Criterion.exchanged_values`); the chosen move is confirmed by a full
-    evaluation (which also rejects nearly singular matrices), the next best taken if it fails.
+    (:meth:`doe.criteria.Criterion.exchanged_values`); the best of them (those within
+    ``tie_rtol``) are evaluated in full, which decides between near ties (the first design
+    point, then the first candidate, on equal values) and rejects nearly singular matrices
+    (the next best are taken then).
 
     Parameters
     ----------
@@ -154,6 +166,9 @@ def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=50
     max_moves : int
     rtol : float
         Relative improvement below which a move is not taken.
+    tie_rtol : float
+        Relative distance of the low-rank values within which trial moves are compared by
+        their full values.
 
     Returns
     -------
@@ -184,29 +199,25 @@ def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=50
             sel = counts[pa] > counts[pb]
             pa, pb = pa[sel], pb[sel]
             delta = (counts[pa] - counts[pb]).astype(float)[:, None, None]
-            swap_vals = np.asarray(criterion.value(M[None] - delta * A[pa] + delta * A[pb]), dtype=float)
+            swap_vals = np.asarray(criterion.value((M[None] - delta * A[pa]) + delta * A[pb]), dtype=float)
             # Stable order after the moves: positions of design points a -> indices into design.
             moves_i = np.concatenate([moves_i, np.searchsorted(design, pa)])
             moves_j = np.concatenate([moves_j, pb])
             kinds = np.concatenate([kinds, np.ones(pa.size, dtype=int)])
             vals = np.concatenate([vals, swap_vals])
         limit = value if np.isfinite(value) else np.inf
-        order = np.argsort(vals, kind="stable")
-        order = order[np.isfinite(vals[order]) & (vals[order] < limit)]
 
-        def trials(idx):
-            k = order[idx]
+        def trials(k):
             i, j = design[moves_i[k]], moves_j[k]
-            w = np.where(kinds[k] == 1, (counts[i] - counts[j]).astype(float), a[moves_i[k]])
-            return M[None] - w[:, None, None] * (A[i] - A[j])
+            w = np.where(kinds[k] == 1, (counts[i] - counts[j]).astype(float), a[moves_i[k]])[:, None, None]
+            return (M[None] - w * A[i]) + w * A[j]
 
-        found = _first_regular(criterion, trials, order)
+        found = _best_confirmed(criterion, trials, vals, limit, tie_rtol)
         if found is None:
             break
-        pos, v_new = found
+        k, v_new = found
         if np.isfinite(value) and value - v_new <= rtol * abs(value):
             break
-        k = order[pos]
         i, j = design[moves_i[k]], int(moves_j[k])
         if kinds[k] == 1:
             counts[i], counts[j] = counts[j], counts[i]
@@ -221,16 +232,14 @@ def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=50
     return counts, value, moves
 
 
-def _best_addition(criterion, M, F, A, r, exclude):
+def _best_addition(criterion, M, F, A, r, exclude, tie_rtol=1e-9):
     """Candidate j minimising Phi(M + r A_j) among those not excluded (low-rank values, the
-    choice confirmed by a full evaluation), or the largest trace when every trial is singular."""
+    best confirmed by full evaluation), or the largest trace when every trial is singular."""
     vals = np.array(criterion.added_values(M, F, r), dtype=float)
     vals[exclude] = np.inf
-    order = np.argsort(vals, kind="stable")
-    order = order[np.isfinite(vals[order])]
-    found = _first_regular(criterion, lambda idx: M[None] + r * A[order[idx]], order)
+    found = _best_confirmed(criterion, lambda j: M[None] + r * A[j], vals, np.inf, tie_rtol)
     if found is not None:
-        return int(order[found[0]])
+        return found[0]
     return int(np.argmax(np.where(exclude, -np.inf, np.trace(A, axis1=1, axis2=2))))
 
 

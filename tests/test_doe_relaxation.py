@@ -215,3 +215,34 @@ def test_kr270_certificate_holds_on_every_candidate():
     d = np.sum((F @ G) ** 2, axis=(1, 2))
     assert phi == pytest.approx(rd.value, rel=1e-8)
     assert phi / d.max() == pytest.approx(rd.efficiency, rel=1e-6)
+
+
+def test_sensitivity_matrix_gives_the_sensitivities():
+    # d_i = <F_i^T F_i, Q(M)> for L and D (with and without nuisance); E has no such Q.
+    rng = np.random.default_rng(11)
+    F, C = random_problem(rng, K=40, n=6)
+    M = information(F, rng.dirichlet(np.ones(40)))
+    A = np.einsum("kra,krb->kab", F, F)
+    for crit in (LCriterion(C), DCriterion(3), DCriterion(6)):
+        Q = crit.sensitivity_matrix(M)
+        assert np.allclose(Q, Q.T)
+        assert np.einsum("kab,ab->k", A, Q) == pytest.approx(crit.sensitivities(M, F), rel=1e-10)
+    assert ECriterion(3, np.ones(3)).sensitivity_matrix(M) is None
+    assert LCriterion(C).sensitivity_matrix(information(F[:1], np.ones(1))) is None
+
+
+@pytest.mark.parametrize("make", [lambda C: LCriterion(C), lambda C: DCriterion(3)], ids=["test-pose", "D"])
+def test_multiplicative_algorithm_on_packed_matrices_equals_the_rows(make):
+    # The packed path (M and d_i as matrix-vector products with the F_i^T F_i) runs the same
+    # iterations as the rows, compactions and early stop included.
+    rng = np.random.default_rng(12)
+    F, C = random_problem(rng, K=300, n=6)
+    crit = make(C)
+    kw = dict(iterations=400, drop_below=1e-4, check_every=40, target_efficiency=0.999)
+    packed = multiplicative_design(F, crit, **kw)
+    rows = multiplicative_design(F, crit, packed_memory=0, **kw)
+    assert packed.iterations == rows.iterations and rows.iterations < 400
+    assert np.count_nonzero(packed.weights) == np.count_nonzero(rows.weights) < 300
+    assert packed.weights == pytest.approx(rows.weights, rel=1e-9, abs=1e-15)
+    assert packed.value == pytest.approx(rows.value, rel=1e-12)
+    assert packed.efficiency == pytest.approx(rows.efficiency, rel=1e-9)

@@ -233,3 +233,55 @@ def test_exchange_with_rows_or_matrices_agree(fixed_poses):
         new = by_rows[0]
         assert by_rows[1] == pytest.approx(float(crit.value(np.einsum("k,kab->ab", new.astype(float), A))),
                                            rel=1e-12)
+
+
+def _reference_exchange(A, crit, counts, fixed_poses, rtol=1e-10):
+    """The exchange rule by definition: every trial matrix evaluated in full, the best improving
+    move taken (first design point, then first candidate, on equal values; swaps after moves)."""
+    counts = counts.copy()
+    while True:
+        M = np.einsum("j,jab->ab", counts.astype(float), A)
+        value = float(crit.value(M))
+        best, move = value, None
+        design = np.flatnonzero(counts)
+        for i in design:
+            w = counts[i] if fixed_poses else 1
+            for j in range(A.shape[0]):
+                if (fixed_poses and counts[j] > 0) or j == i:
+                    continue
+                v = float(crit.value((M - w * A[i]) + w * A[j]))
+                if v < best:
+                    best, move = v, ("move", i, j)
+        if fixed_poses:
+            for i in design:
+                for j in design:
+                    if counts[i] > counts[j]:
+                        d = counts[i] - counts[j]
+                        v = float(crit.value((M - d * A[i]) + d * A[j]))
+                        if v < best:
+                            best, move = v, ("swap", i, j)
+        if move is None or value - best <= rtol * abs(value):
+            return counts
+        kind, i, j = move
+        if kind == "swap":
+            counts[i], counts[j] = counts[j], counts[i]
+        elif fixed_poses:
+            counts[j], counts[i] = counts[i], 0
+        else:
+            counts[i] -= 1
+            counts[j] += 1
+
+
+@pytest.mark.parametrize("fixed_poses", [False, True])
+def test_exchange_makes_the_moves_of_the_definition_ties_included(fixed_poses):
+    # Candidates 20..29 repeat 0..9 exactly (equal trial values): the first of equals is taken.
+    rng = np.random.default_rng(11)
+    F = rng.standard_normal((30, 3, 6))
+    F[20:] = F[:10]
+    A = np.einsum("kra,krb->kab", F, F)
+    counts = np.zeros(30, dtype=int)
+    counts[[12, 15, 17, 18]] = [2, 2, 1, 1]
+    for crit in (LCriterion(rng.standard_normal((6, 2))), DCriterion(4)):
+        new, value, moves = exchange(A, crit, counts, rows=F, fixed_poses=fixed_poses)
+        expected = _reference_exchange(A, crit, counts, fixed_poses)
+        assert moves > 0 and np.array_equal(new, expected), crit.name
