@@ -100,7 +100,8 @@ def batched_cholesky(M, rcond=1e-10):
     diag = np.diagonal(L, axis1=-2, axis2=-1)
     scale = np.sqrt(np.max(np.abs(np.diagonal(flat, axis1=-2, axis2=-1)), axis=-1))
     ok &= np.min(diag, axis=-1) ** 2 > rcond * np.maximum(scale, 1e-300) ** 2
-    L[~ok] = np.eye(n)
+    if not np.all(ok):
+        L[~ok] = np.eye(n)
     return L.reshape(shape + (n, n)), ok.reshape(shape)
 
 

@@ -75,17 +75,19 @@ def plan_value_and_gradient(robot, unknowns, q, repeats, criterion, scale, *, st
     q = robot.check_joints(q)
     m, nj = q.shape
     r = np.asarray(repeats, dtype=float)
-    F = measurement_rows(robot, q, unknowns) * scale
+    # The rows at the poses and, for central differences, at every pose moved along every
+    # joint, in one call.
+    eye = np.eye(nj) * step
+    qp = (q[:, None, :] + eye[None]).reshape(-1, nj)
+    qm = (q[:, None, :] - eye[None]).reshape(-1, nj)
+    rows = measurement_rows(robot, np.concatenate([q, qp, qm]), unknowns)
+    F = rows[:m] * scale
     M = np.einsum("i,ira,irb->ab", r, F, F)
     v = float(criterion.value(M))
     if not np.isfinite(v):
         return v, np.zeros((m, nj))
     G = criterion.gradient(M)
-    # Central differences of every pose's rows along every joint, in one call.
-    eye = np.eye(nj) * step
-    qp = (q[:, None, :] + eye[None]).reshape(-1, nj)
-    qm = (q[:, None, :] - eye[None]).reshape(-1, nj)
-    dF = (measurement_rows(robot, qp, unknowns) - measurement_rows(robot, qm, unknowns)) * scale
+    dF = (rows[m:m + m * nj] - rows[m + m * nj:]) * scale
     dF = dF.reshape(m, nj, F.shape[1], F.shape[2]) / (2 * step)
     grad = 2.0 * r[:, None] * np.einsum("ira,ikra->ik", F @ G, dF)
     return v, grad
