@@ -201,12 +201,21 @@ def _forward_substitution(Q, U):
     return np.moveaxis(Z, (0, 1), (-2, -1))
 
 
-def _direct_exchanged_values(criterion, M, F_out, a, F_in):
+def _low_rank_pays(M, F_out, F_in):
+    """Whether the updates (on r x r matrices) are cheaper than factorising each n x n trial:
+    when the rows are at most half the unknowns."""
+    return 2 * max(F_out.shape[1], F_in.shape[1]) <= M.shape[-1]
+
+
+def _direct_exchanged_values(criterion, M, F_out, a, F_in, A_out=None, A_in=None):
     """Phi(M - a_i F_i^T F_i + a_i Phi_j^T Phi_j) by full evaluation, (m, P)."""
-    A_in = np.matmul(np.swapaxes(F_in, 1, 2), F_in)
+    if A_in is None:
+        A_in = np.matmul(np.swapaxes(F_in, 1, 2), F_in)
+    if A_out is None:
+        A_out = np.matmul(np.swapaxes(F_out, 1, 2), F_out)
     out = np.empty((F_out.shape[0], F_in.shape[0]))
-    for i, (Fi, ai) in enumerate(zip(F_out, a)):
-        base = M - ai * (Fi.T @ Fi)
+    for i, ai in enumerate(a):
+        base = M - ai * A_out[i]
         out[i] = criterion.value(base[None] + ai * A_in)
     return out
 
@@ -255,7 +264,7 @@ class Criterion:
             return 0.0
         return min(1.0, ref / dmax)
 
-    def exchanged_values(self, M, F_out, a, F_in):
+    def exchanged_values(self, M, F_out, a, F_in, *, A_out=None, A_in=None):
         r"""Values of every trial move :math:`\Phi(M - a_i F_i^T F_i + a_i \Phi_j^T \Phi_j)`.
 
         Parameters
@@ -266,6 +275,8 @@ class Criterion:
         a : array, shape (m,), > 0
         F_in : array, shape (P, r_in, n)
             Rows of the candidates that receive them.
+        A_out, A_in : array, shape (m, n, n) and (P, n, n), optional
+            :math:`F^T F` of both when at hand (for trials evaluated in full).
 
         Returns
         -------
@@ -276,14 +287,15 @@ class Criterion:
         """
         M = np.asarray(M, dtype=float)
         return _direct_exchanged_values(self, M, np.asarray(F_out, float), np.asarray(a, float),
-                                        np.asarray(F_in, float))
+                                        np.asarray(F_in, float), A_out, A_in)
 
-    def added_values(self, M, F, b=1.0):
+    def added_values(self, M, F, b=1.0, *, A=None):
         r""":math:`\Phi(M + b\, F_j^T F_j)` for every candidate j: array, shape (P,) (see
-        :meth:`exchanged_values`)."""
+        :meth:`exchanged_values`; A: the :math:`F_j^T F_j` when at hand)."""
         F = np.asarray(F, dtype=float)
-        zero = np.zeros((1, 1, F.shape[2]))
-        return self.exchanged_values(M, zero, np.array([float(b)]), F)[0]
+        n = F.shape[2]
+        zero = np.zeros((1, 1, n))
+        return self.exchanged_values(M, zero, np.array([float(b)]), F, A_out=np.zeros((1, n, n)), A_in=A)[0]
 
     def spec_value(self, M):
         """Value in SPEC units (differs from :meth:`value` only for D in scaled coordinates)."""
@@ -326,20 +338,22 @@ class LCriterion(Criterion):
     def reference(self, M):
         return self.value(M)
 
-    def exchanged_values(self, M, F_out, a, F_in):
-        """See :meth:`Criterion.exchanged_values`; by :func:`low_rank_exchange` when M is regular."""
+    def exchanged_values(self, M, F_out, a, F_in, *, A_out=None, A_in=None):
+        """See :meth:`Criterion.exchanged_values`; by :func:`low_rank_exchange` when M is regular
+        (and the rows are at most half the unknowns; otherwise in full)."""
         from scipy.linalg import solve_triangular
 
         M = np.asarray(M, dtype=float)
         F_out, F_in, a = np.asarray(F_out, float), np.asarray(F_in, float), np.asarray(a, float)
         L, ok = batched_cholesky(M)
-        if not ok:
-            return _direct_exchanged_values(self, M, F_out, a, F_in)
+        if not ok or not _low_rank_pays(M, F_out, F_in):
+            return _direct_exchanged_values(self, M, F_out, a, F_in, A_out, A_in)
         H = solve_triangular(L, self.C, lower=True, check_finite=False)
         _, dtrace, rows_ok = low_rank_exchange(L, F_out, a, F_in, H)
         values = float(np.sum(H * H)) + dtrace
         if not np.all(rows_ok):
-            values[~rows_ok] = _direct_exchanged_values(self, M, F_out[~rows_ok], a[~rows_ok], F_in)
+            values[~rows_ok] = _direct_exchanged_values(self, M, F_out[~rows_ok], a[~rows_ok], F_in,
+                                                        None if A_out is None else A_out[~rows_ok], A_in)
         return values
 
     def sensitivity_matrix(self, M):
@@ -399,9 +413,10 @@ class DCriterion(Criterion):
     def reference(self, M):
         return float(self.p)
 
-    def exchanged_values(self, M, F_out, a, F_in):
+    def exchanged_values(self, M, F_out, a, F_in, *, A_out=None, A_in=None):
         """See :meth:`Criterion.exchanged_values`; by :func:`low_rank_exchange` on M and on its
-        nuisance block when both are regular."""
+        nuisance block when both are regular (and the rows are at most half the unknowns;
+        otherwise in full)."""
         M = np.asarray(M, dtype=float)
         F_out, F_in, a = np.asarray(F_out, float), np.asarray(F_in, float), np.asarray(a, float)
         p = self.p
@@ -410,8 +425,8 @@ class DCriterion(Criterion):
         if nuisance:
             Ln, okn = batched_cholesky(M[p:, p:])
             ok = ok & okn
-        if not ok:
-            return _direct_exchanged_values(self, M, F_out, a, F_in)
+        if not ok or not _low_rank_pays(M, F_out, F_in):
+            return _direct_exchanged_values(self, M, F_out, a, F_in, A_out, A_in)
         phi = -2.0 * float(np.sum(np.log(np.diag(L))))
         dlogdet, _, rows_ok = low_rank_exchange(L, F_out, a, F_in)
         values = phi - dlogdet
@@ -421,7 +436,8 @@ class DCriterion(Criterion):
             values += phi_n + dlogdet_n
             rows_ok = rows_ok & rows_ok_n
         if not np.all(rows_ok):
-            values[~rows_ok] = _direct_exchanged_values(self, M, F_out[~rows_ok], a[~rows_ok], F_in)
+            values[~rows_ok] = _direct_exchanged_values(self, M, F_out[~rows_ok], a[~rows_ok], F_in,
+                                                        None if A_out is None else A_out[~rows_ok], A_in)
         return values
 
     def sensitivity_matrix(self, M):

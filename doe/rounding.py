@@ -117,27 +117,28 @@ def _best_confirmed(criterion, trials, values, limit, tie_rtol, chunk=8):
     The trials whose (low-rank) values lie within ``tie_rtol`` (relative) of the best are
     evaluated in full (``trials(idx)`` builds their matrices, (len(idx), n, n)) and the best
     finite full value wins, the lowest index among equal ones; when all of them are singular,
-    the next ones are taken, in groups doubling from ``chunk``. Only trials below ``limit``
+    the next best are taken, in groups doubling from ``chunk``. Only trials below ``limit``
     count."""
-    order = np.argsort(values, kind="stable")
-    order = order[np.isfinite(values[order]) & (values[order] < limit)]
-    sorted_values = values[order]
-    start, size = 0, 1
-    while start < order.size:
-        v0 = sorted_values[start]
+    remaining = np.flatnonzero(np.isfinite(values) & (values < limit))
+    size = 1
+    while remaining.size:
+        v = values[remaining]
+        v0 = float(np.min(v))
         window = tie_rtol * max(abs(v0), abs(limit) if np.isfinite(limit) else 0.0)
-        stop = max(start + size, int(np.searchsorted(sorted_values, v0 + window, side="right")))
-        group = np.sort(order[start:stop])
+        take = v <= v0 + window
+        if np.count_nonzero(take) < size < v.size:
+            take[np.argpartition(v, size - 1)[:size]] = True
+        group = remaining[take]                                     # in index order
         full = np.asarray(criterion.value(trials(group)), dtype=float)
         full = np.where(full < limit, full, np.inf)
         if np.any(np.isfinite(full)):
             k = int(np.argmin(full))
             return int(group[k]), float(full[k])
-        start, size = stop, max(chunk, 2 * size)
+        remaining, size = remaining[~take], max(chunk, 2 * size)
     return None
 
 
-def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=500, rtol=1e-10, tie_rtol=1e-9):
+def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=500, rtol=1e-10, tie_rtol=1e-6):
     r"""Exchange step on a pool of candidates.
 
     Each move takes the best of all trial moves: :math:`a_i` measurements of design point i go
@@ -185,7 +186,7 @@ def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=50
     while moves < max_moves:
         design = np.flatnonzero(counts > 0)
         a = counts[design].astype(float) if fixed_poses else np.ones(design.size)
-        vals = np.array(criterion.exchanged_values(M, F[design], a, F), dtype=float)    # (m, P)
+        vals = np.array(criterion.exchanged_values(M, F[design], a, F, A_out=A[design], A_in=A), dtype=float)
         if fixed_poses:
             vals[:, design] = np.inf                               # already in the design
         else:
@@ -232,10 +233,10 @@ def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=50
     return counts, value, moves
 
 
-def _best_addition(criterion, M, F, A, r, exclude, tie_rtol=1e-9):
+def _best_addition(criterion, M, F, A, r, exclude, tie_rtol=1e-6):
     """Candidate j minimising Phi(M + r A_j) among those not excluded (low-rank values, the
     best confirmed by full evaluation), or the largest trace when every trial is singular."""
-    vals = np.array(criterion.added_values(M, F, r), dtype=float)
+    vals = np.array(criterion.added_values(M, F, r, A=A), dtype=float)
     vals[exclude] = np.inf
     found = _best_confirmed(criterion, lambda j: M[None] + r * A[j], vals, np.inf, tie_rtol)
     if found is not None:

@@ -199,10 +199,10 @@ def test_exchange_confirms_moves_with_the_full_value():
     # Moves into the forbidden corner look best by their low-rank values: the exchange must not
     # take them, and must end where no single move improves the full value.
     rng = np.random.default_rng(9)
-    F = rng.standard_normal((9, 2, 3))
+    F = rng.standard_normal((9, 2, 4))                        # n >= 2 rows: low-rank values
     F[:3, :, 0] *= 4.0                                        # strong in x_0: the best, forbidden
     A = np.einsum("kra,krb->kab", F, F)
-    C = rng.standard_normal((3, 2))
+    C = rng.standard_normal((4, 2))
     limit = float(np.sort(A[:, 0, 0])[-4] * 2 + np.sort(A[:, 0, 0])[0])
     crit = _ForbiddenCorner(C, limit)
     ex = exact_design(F, np.arange(9), np.full(9, 1 / 9), crit, 3)
