@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .criteria import condition_number
 from .information import measurement_rows
 
 __all__ = ["RefinedPoses", "refine_poses", "plan_value_and_gradient"]
@@ -99,7 +100,7 @@ def _log_value(criterion, value):
 
 
 def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, max_iterations=150,
-                 ftol=1e-10, box_margin=1e-6, variable_scale=None):
+                 ftol=1e-10, box_margin=1e-6, variable_scale=None, max_condition=1e5):
     """Refine the poses of an exact design under joint-limit and work-cell constraints.
 
     Parameters
@@ -124,6 +125,13 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         The optimiser works on ``q / variable_scale``; default one radian
         (57.3 deg) for revolute joints and 100 mm for prismatic ones, which
         keeps the quasi-Newton start well scaled.
+    max_condition : float
+        Largest condition number (unit-diagonal scaling) of M a refined plan may
+        have, or the start's if that is larger. The test-pose criterion alone
+        rewards plans that leave directions unseen from the test pose barely
+        determined; their rho0 holds only at the nominal geometry (seen: a 6-pose
+        kr270 plan with condition 1e9 predicted 3.5 um and gave 43 um in Monte
+        Carlo with 0.5 mm deviations), so such points are not accepted.
 
     Returns
     -------
@@ -147,6 +155,10 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         return float(criterion.value(information_of(rows(qq))))
 
     start_value = value_of(q0)
+    condition_limit = max(max_condition, condition_number(information_of(rows(q0))))
+
+    def well_conditioned(qq):
+        return condition_number(information_of(rows(qq))) <= condition_limit
     if not np.isfinite(start_value):
         return RefinedPoses(q0, start_value, start_value, False, 0, "singular start")
     if variable_scale is None:
@@ -161,7 +173,8 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
             return 1e3, np.zeros_like(x)
         f = _log_value(criterion, v)
         df = grad / criterion.p if criterion.name == "D" else grad / v
-        if v < best["value"] and np.all(robot.within_limits(qq)) and np.all(robot.within_workcell(qq)):
+        if (v < best["value"] and np.all(robot.within_limits(qq)) and np.all(robot.within_workcell(qq))
+                and well_conditioned(qq)):
             # x * vs can overshoot a limit by rounding (1e-13 deg): store the clipped poses.
             best["value"], best["q"] = v, np.clip(qq, lim[:, 0], lim[:, 1])
         return f, df.ravel() * vs
@@ -196,7 +209,8 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         return RefinedPoses(q0, start_value, start_value, False, 0, f"optimiser failed: {e}")
     # The optimiser's iterates are not monotone: keep the best feasible point it evaluated.
     q_end = np.clip((res.x * vs).reshape(m, nj), lim[:, 0], lim[:, 1])
-    if np.all(robot.within_limits(q_end)) and np.all(robot.within_workcell(q_end)):
+    if (np.all(robot.within_limits(q_end)) and np.all(robot.within_workcell(q_end))
+            and well_conditioned(q_end)):
         v_end = value_of(q_end)
         if np.isfinite(v_end) and v_end < best["value"]:
             best["value"], best["q"] = v_end, q_end
