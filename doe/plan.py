@@ -89,7 +89,8 @@ def plan_to_csv(plan):
     lines = [",".join(["pose"] + [f"q{k}" for k in range(1, n + 1)] + ["repeats"])]
     ids = plan.pose_ids or tuple(str(i) for i in range(1, plan.poses + 1))
     for pid, qi, k in zip(ids, plan.q, plan.repeats):
-        lines.append(",".join([pid] + [f"{v:.6f}" for v in qi] + [str(int(k))]))
+        # round first: -1e-9 would print as -0.000000
+        lines.append(",".join([pid] + [f"{round(float(v), 6) + 0.0:.6f}" for v in qi] + [str(int(k))]))
     return "\n".join(lines) + "\n"
 
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from identify.measurements import Measurements
+from identify.residuals import summarize
 from model.errors import UserError
 from model.robot_file import robot_to_dict
 from model.rotations import rotation_from_vector, vector_from_rotation
@@ -348,15 +349,6 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
     return measurements, truth
 
 
-def _residual_stats(e):
-    e = np.asarray(e, dtype=float).reshape(-1, 3)
-    if e.size == 0:
-        return {"coordinate": {"max": 0.0, "rms": 0.0}, "distance": {"max": 0.0, "rms": 0.0}}
-    dist = np.linalg.norm(e, axis=1)
-    return {"coordinate": {"max": float(np.max(np.abs(e))), "rms": float(np.sqrt(np.mean(e * e)))},
-            "distance": {"max": float(np.max(dist)), "rms": float(np.sqrt(np.mean(dist * dist)))}}
-
-
 def truth_document(truth, **extra):
     """``truth.json``: result.json's layout with the true values as estimates.
 
@@ -397,7 +389,12 @@ def truth_document(truth, **extra):
         "tool_points": tool,
         "tcp": [float(v) for v in truth.tcp],
         "sigma": sigma,
-        "noise": _residual_stats(truth.noise),
+        "noise": summarize(truth.noise).as_dict(),
+        # result.json's remaining fields, for the truth: the noise is its residual.
+        "chi2_dof": 1.0 if truth.tracker_noise is not None else sigma ** 2,   # as identify defines it
+        "residuals": {"after": summarize(truth.noise).as_dict()},
+        "iterations": 0,
+        "converged": True,
         "known": list(truth.known),
         "fix": list(truth.fix),
         "covariance": {"names": list(unknowns.names),

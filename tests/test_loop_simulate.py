@@ -255,3 +255,22 @@ def test_cli_plan_in_radians_warns_on_stderr_and_still_simulates(tmp_path, capsy
     plan_path.write_text(plan_to_csv(KR_PLAN))
     assert doe_main(["simulate", str(plan_path), "-o", str(out)]) == 0
     assert "warning" not in capsys.readouterr().err
+
+
+def test_truth_document_has_result_json_fields():
+    # SPEC: truth.json has result.json's layout; the truth's residual is the noise itself.
+    robot = model.load_robot("kr270")
+    m, truth = simulate(robot, KR_PLAN, rng=np.random.default_rng(8), sigma=0.02)
+    doc = truth_document(truth)
+    for key in ("robot", "parameters", "stations", "tool_points", "sigma", "chi2_dof", "residuals",
+                "iterations", "converged"):
+        assert key in doc, key
+    assert doc["iterations"] == 0 and doc["converged"] is True
+    assert doc["chi2_dof"] == pytest.approx(doc["sigma"] ** 2)
+    e = truth.noise.reshape(-1, 3)
+    assert doc["residuals"]["after"]["coordinate"]["rms"] == pytest.approx(np.sqrt(np.mean(e ** 2)))
+
+
+def test_plan_file_has_no_negative_zero():
+    text = plan_to_csv(Plan(np.array([[-1e-9, 45.0]]), np.array([2])))
+    assert text.splitlines()[1] == "1,0.000000,45.000000,2"
