@@ -44,7 +44,7 @@ from model.unknowns import Unknowns
 
 from .plan import Plan
 
-__all__ = ["Truth", "simulate", "execution_order", "random_station_pose", "tracker_noise_covariance",
+__all__ = ["Truth", "simulate", "execution_order", "random_station_pose",
            "truth_document", "station_rotation", "DEFAULT_DEVIATION_STD"]
 
 #: default std of the simulated deviations: (lengths [mm], angles [deg]).
@@ -151,33 +151,6 @@ def random_station_pose(rng, distance=(2500.0, 5000.0), height=(0.0, 1500.0)):
     return R, -R @ c
 
 
-def tracker_noise_covariance(points_in_tracker, A, B, C):
-    r"""Covariance of the tracker's error at each measured point.
-
-    .. math::
-        \Sigma = A^2\, r r^T + s^2 (I - r r^T), \qquad r = y/|y|, \quad
-        s = B + 10^{-6} C\,|y|
-
-    (|y| in mm, C in µm per m, so that C·d µm = 1e-6·C·|y| mm).
-
-    Parameters
-    ----------
-    points_in_tracker : array, shape (n, 3), [mm]
-    A, B : float, [mm]
-    C : float, [um per m]
-
-    Returns
-    -------
-    array, shape (n, 3, 3), [mm^2]
-    """
-    y = np.asarray(points_in_tracker, dtype=float).reshape(-1, 3)
-    d = np.linalg.norm(y, axis=1)
-    r = y / np.where(d > 0, d, 1.0)[:, None]
-    s = B + 1e-6 * C * d
-    rr = np.einsum("ni,nj->nij", r, r)
-    return (A * A) * rr + (s * s)[:, None, None] * (np.eye(3) - rr)
-
-
 def _draw_deviations(robot, rng, deviation_std, fix, max_draws=1000):
     length_std, angle_std = deviation_std
     bounds = robot.parameter_bounds
@@ -234,7 +207,7 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
     sigma : float, [mm]
         Isotropic noise std per coordinate (ignored with ``tracker_noise``).
     tracker_noise : (A [mm], B [mm], C [um per m]) or None
-        Tracker error model, see :func:`tracker_noise_covariance`.
+        Tracker error model, the covariance of :func:`identify.noise.tracker_covariance`.
     deviation_std : (float [mm], float [deg])
         Std of the random deviations of lengths and angles (and of the tool
         point coordinates, with the length std).
@@ -324,6 +297,7 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
         r = y / np.where(d > 0, d, 1.0)[:, None]
         s = B + 1e-6 * C * d
         g = rng.normal(size=y.shape)
+        # s g + (A - s)(r.g) r has covariance A^2 r r^T + s^2 (I - r r^T), identify.noise's model
         noise = s[:, None] * g + ((A - s) * np.einsum("ni,ni->n", r, g))[:, None] * r
         sigma_out = None
     else:

@@ -5,7 +5,7 @@ Angles are in radians inside these helpers; callers convert from degrees.
 
 import numpy as np
 
-__all__ = ["skew", "rotation_from_vector", "vector_from_rotation", "elementary_rotation"]
+__all__ = ["skew", "rotation_from_vector", "vector_from_rotation"]
 
 
 def skew(v):
@@ -61,20 +61,3 @@ def vector_from_rotation(R):
     if np.dot(k, axis_sin) < 0:
         k = -k
     return k * theta
-
-
-def elementary_rotation(axis, angle):
-    """Rotation by ``angle`` [rad] about coordinate axis 0, 1 or 2.
-
-    angle : array, shape (K,)  ->  array, shape (K, 3, 3)
-    """
-    angle = np.asarray(angle, dtype=float)
-    c, s = np.cos(angle), np.sin(angle)
-    R = np.zeros(angle.shape + (3, 3))
-    i, j = (axis + 1) % 3, (axis + 2) % 3
-    R[..., axis, axis] = 1.0
-    R[..., i, i] = c
-    R[..., j, j] = c
-    R[..., j, i] = s
-    R[..., i, j] = -s
-    return R
