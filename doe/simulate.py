@@ -94,8 +94,7 @@ class Truth:
 
     def true_robot(self):
         """The true robot: nominal plus deviations, true tool points and TCP."""
-        return self.robot.with_deviations(self.deviations).replace(tool_points=self.tool_points,
-                                                                   tcp=self.tcp)
+        return self.robot.calibrated(self.deviations, self.tool_points)
 
     def deviation_dict(self):
         """Mapping name -> true deviation [mm or deg]."""

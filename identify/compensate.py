@@ -82,8 +82,7 @@ class CalibratedModel:
 
     def identified_robot(self):
         """Nominal plus deviations, estimated tool points, moved TCP."""
-        return self.nominal.with_deviations(self.deviations).replace(tool_points=self.tool_points,
-                                                                     tcp=self.tcp)
+        return self.nominal.calibrated(self.deviations, self.tool_points)
 
 
 @dataclass(frozen=True, eq=False)

@@ -111,7 +111,7 @@ class IdentificationResult:
 
     def identified_robot(self):
         """The robot with the identified deviations, tool points and moved TCP."""
-        return self.robot.with_deviations(self.deviations).replace(tool_points=self.tool_points, tcp=self.tcp)
+        return self.robot.calibrated(self.deviations, self.tool_points)
 
     def deviation_vector(self):
         """Deviations of all robot parameters as an array in model order [mm or deg]."""

@@ -153,6 +153,15 @@ class Robot:
         return Robot(self.name, self.description, tuple(chain), self.tool_points, self.tcp,
                      self.test_pose, self.workcell, self.known, self.source)
 
+    def calibrated(self, deviations, tool_points):
+        """The robot as calibrated: nominal plus ``deviations``, the reference points at
+        ``tool_points`` (n_points, 3) [mm in F], and the TCP moved with them (SPEC, The TCP:
+        the least-squares rigid motion from the nominal points to these)."""
+        from .tool import moved_tcp
+
+        return self.with_deviations(deviations).replace(
+            tool_points=tool_points, tcp=moved_tcp(self.tool_points, self.tcp, tool_points))
+
     def replace(self, **changes):
         """A copy with some attributes changed (``tool_points``, ``known``, ...)."""
         fields = dict(name=self.name, description=self.description, chain=self.chain,
