@@ -159,8 +159,8 @@ def default_identifier(robot, measurements, *, known=None, fix=()):
     """
     import identify
 
-    result = identify.identify(robot, measurements, known=known, fix=fix, before=False,
-                               residual_analysis=False)
+    options = identify.IdentifyOptions(known=known, fix=fix, before=False, residual_analysis=False)
+    result = identify.identify(robot, measurements, options)
     if not getattr(result, "converged", True):
         raise RobocalError("identification did not converge")
     return robot.deviation_vector(dict(result.deviations)), np.asarray(result.tool_points, dtype=float)

@@ -1,6 +1,7 @@
 """robocal.identify: robot geometry, tracker stations and tool points from measurements.
 
-``identify(robot, measurements, ...)`` solves eq. (13) (weighted least squares,
+``identify(robot, measurements, options)`` (settings in one frozen
+:class:`IdentifyOptions`) solves eq. (13) (weighted least squares,
 bounds through qpsolvers) and says how well everything is known;
 ``read_measurements`` reads SPEC's measurement CSV; ``result_document`` gives
 SPEC's ``result.json``.
@@ -9,10 +10,11 @@ SPEC's ``result.json``.
 from .identification import METHODS, identify
 from .measurements import (Measurements, MeasurementWarning, check_measurements, measurements_to_csv,
                            parse_measurements, read_measurements)
+from .options import IdentifyOptions
 from .result import IdentificationResult
 
 __all__ = [
-    "METHODS", "IdentificationResult", "Measurements", "MeasurementWarning", "check_measurements",
+    "METHODS", "IdentificationResult", "IdentifyOptions", "Measurements", "MeasurementWarning", "check_measurements",
     "identify", "measurements_to_csv", "parse_measurements", "read_measurements", "result_document",
     "validation_residuals",
 ]

@@ -20,30 +20,26 @@ r"""``identify()``: robot parameters, tracker stations and tool points from meas
 
 import numpy as np
 
-from model.errors import IdentifiabilityError, UserError
+from model.errors import IdentifiabilityError
 from model.tool import moved_tcp
-from model.unknowns import Unknowns, parse_known
+from model.unknowns import Unknowns
 
 from .bounds import bound_vectors, parameter_bounds
 from .identifiability import require_identifiable
 from .initial_guess import initial_estimate
 from .least_squares import NormalEquations, build_step, solve_joint, solve_step, solve_two_step
 from .measurements import check_measurements
-from .noise import check_tracker_noise, isotropic_equivalent_variance, whitening
+from .noise import isotropic_equivalent_variance, whitening
+from .options import METHODS, IdentifyOptions
 from .problem import IdentificationProblem
 from .residuals import analyse_residuals
 from .result import IdentificationResult
 from .uncertainty import posterior
 
-__all__ = ["identify", "METHODS"]
-
-METHODS = ("joint", "two-step")
+__all__ = ["identify", "IdentifyOptions", "METHODS"]
 
 
-def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="joint",
-             qp_solver="clarabel", tracker_noise=None, max_iterations=None, tolerance=1e-10,
-             sampling=0, rng=None, rank_rtol=1e-9, condition_warning=1e4, correlation_threshold=0.95,
-             registration_sigma=1.0, registration_ratio=10.0, before=True, residual_analysis=True):
+def identify(robot, measurements, options=None, *, rng=None, **overrides):
     r"""Identify the robot's geometry, the tracker stations and the tool points.
 
     .. math:: \hat x = \arg\min_x \sum_r \|L_r (y_r - f_r(x))\|^2,\ lb \le \Delta\pi \le ub,
@@ -55,47 +51,13 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
         The nominal robot.
     measurements : Measurements
         Rows in the tracker frame of their station, [mm]; joints [deg or mm].
-    known : tuple of str, optional
-        Groups treated as known (``"base"``: the stations are the robot base
-        frame; ``"tool"``: nominal tool points); default the robot file's.
-    fix : sequence of str
-        Parameters held at nominal.
-    bounds : mapping name -> (lo, hi), optional
-        Bounds on deviations [mm or deg], overriding the robot file's.
-    method : ``"joint"`` or ``"two-step"``
-    qp_solver : str
-        qpsolvers backend for bounded steps (used only when a bound is active).
-    tracker_noise : (A [mm], B [mm], C [µm per m]), optional
-        Per-point covariance (radial / transverse); default isotropic.
-    max_iterations : int, optional
-        Default 100 (joint) or 5000 (two-step alternations).
-    tolerance : float
-        Converged when the Gauss-Newton step predicts a relative cost reduction below it.
-    sampling : int
-        Parametric bootstrap with this many samples (0: none).
+    options : IdentifyOptions, optional
+        All settings (:mod:`identify.options`); default ``IdentifyOptions()``.
     rng : numpy.random.Generator, optional
-        For ``sampling`` (default ``default_rng(0)``).
-    rank_rtol : float
-        Singular values of the column-scaled Jacobian below ``rank_rtol`` times
-        the largest count as zero (unidentifiable).
-    condition_warning : float
-        Warn when that Jacobian's condition number exceeds this.
-    correlation_threshold : float
-        Warn about pairs of robot parameters correlated beyond this.
-    registration_sigma : float, [mm]
-    registration_ratio : float
-        With the base known, warn that the data do not look registered to the
-        robot base frame when ``sigma`` exceeds ``registration_sigma`` and a free
-        rigid station fits the nominal robot ``registration_ratio`` times better (RMS).
-    before : bool
-        Fit the "before" model (nominal robot, best-fit stations and tool
-        points) and start the full fit from it. Without it the full fit starts
-        from the initial guess, ``residuals`` has no ``"before"`` and
-        ``before_iterations`` is 0 (for Monte-Carlo loops that only need the
-        estimates).
-    residual_analysis : bool
-        Analyse the residuals (``residuals["before"]``, ``residuals["after"]``);
-        without it ``residuals`` is empty.
+        For ``options.sampling`` (default ``default_rng(0)``).
+    **overrides
+        Fields of :class:`IdentifyOptions` changed on top of ``options``
+        (``identify(robot, m, fix=("px1",))``).
 
     Returns
     -------
@@ -108,24 +70,19 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
     UserError
         Inconsistent input (unknown parameter, bad bounds, missing QP backend).
     """
+    options = (IdentifyOptions() if options is None else options).replace(**overrides)
     check_measurements(measurements, robot)
-    if method not in METHODS:
-        raise UserError(f"--method {method!r}: expected one of {', '.join(METHODS)}")
-    if tracker_noise is not None:
-        tracker_noise = check_tracker_noise(tracker_noise)
-    fix = (fix,) if isinstance(fix, str) else tuple(fix)
-    if isinstance(known, str):
-        known = parse_known(known)
-    known = robot.known if known is None else tuple(known)
+    known = robot.known if options.known is None else options.known
+    fix, tracker_noise, qp_solver, tolerance = (options.fix, options.tracker_noise, options.qp_solver,
+                                                options.tolerance)
+    method, rank_rtol, max_iterations = options.method, options.rank_rtol, options.iteration_limit
     unknowns = Unknowns.build(robot, known=known, fix=fix, station_ids=measurements.station_ids)
-    all_bounds = parameter_bounds(robot, bounds)
+    all_bounds = parameter_bounds(robot, None if options.bounds is None else dict(options.bounds))
     lower, upper = bound_vectors(unknowns, all_bounds)
     L = whitening(measurements.xyz, tracker_noise)
     problem = IdentificationProblem(robot, measurements, unknowns, L, lower, upper)
     n_par, n_x = unknowns.n_parameters, unknowns.size
     names = unknowns.names
-    if max_iterations is None:
-        max_iterations = 100 if method == "joint" else 5000
 
     # 1-2. Initial guess, identifiability at it.
     start = initial_estimate(robot, measurements, unknowns, whitening=L)
@@ -137,12 +94,12 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
     residuals = {}
     before_iterations = 0
     begin = start
-    if before:
+    if options.before:
         begin, before_report, _, _ = solve_joint(problem, start, columns=np.arange(n_par, n_x),
                                                  max_iterations=max_iterations, tolerance=tolerance,
                                                  qp_solver=qp_solver)
         before_iterations = before_report.iterations
-        if residual_analysis:
+        if options.residual_analysis:
             residuals["before"] = analyse_residuals(problem.residuals(begin), measurements)
 
     # 4. The full fit from there.
@@ -172,7 +129,7 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
                              source=measurements.source, rtol=rank_rtol)
         raise IdentifiabilityError(f"{measurements.source}: the Jacobian at the estimate is singular; "
                                    "the data cannot identify all unknowns", names)
-    if residual_analysis:
+    if options.residual_analysis:
         residuals["after"] = analyse_residuals(problem.residuals(final), measurements)
 
     deviations = {name: float(v) for name, v in zip(robot.parameter_names, final.deviations)}
@@ -191,16 +148,17 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
             k = unknowns.index(name)
             side = f"lower bound {lo:g}" if abs(x[k] - lo) <= abs(x[k] - hi) else f"upper bound {hi:g}"
             messages.append(f"{name} ends on its {side}; it is held there in the covariance")
-    if unc.condition > condition_warning:
+    if unc.condition > options.condition_warning:
         messages.append(f"poorly conditioned: the column-scaled Jacobian has condition number "
                         f"{unc.condition:.3g}; some parameters are barely separable by these data")
     parameter_set = set(unknowns.parameter_names)
     correlated = [(a, b, c) for a, b, c in unc.correlated
-                  if a in parameter_set and b in parameter_set and abs(c) > correlation_threshold]
+                  if a in parameter_set and b in parameter_set and abs(c) > options.correlation_threshold]
     for a, b, c in correlated:
         messages.append(f"{a} and {b} are strongly correlated ({c:+.3f})")
-    if "base" in known and unc.sigma > registration_sigma:
-        message = _registration_warning(problem, final, unc.sigma, report.converged, registration_ratio)
+    if "base" in known and unc.sigma > options.registration_sigma:
+        message = _registration_warning(problem, final, unc.sigma, report.converged,
+                                        options.registration_ratio)
         if message:
             messages.insert(0, message)
 
@@ -215,13 +173,13 @@ def identify(robot, measurements, *, known=None, fix=(), bounds=None, method="jo
         step_iterations=(report.step1_iterations, report.step2_iterations),
         condition=unc.condition, correlated=correlated, warnings=messages, t95=unc.t95,
         known=tuple(known), fix=fix, bounds=all_bounds, tracker_noise=tracker_noise,
-        state=final, problem=problem,
+        state=final, problem=problem, options=options,
     )
-    if sampling:
+    if options.sampling:
         from .sampling import parametric_bootstrap
 
         rng = np.random.default_rng(0) if rng is None else rng
-        result.sampling = parametric_bootstrap(result, int(sampling), rng, qp_solver=qp_solver,
+        result.sampling = parametric_bootstrap(result, int(options.sampling), rng, qp_solver=qp_solver,
                                                tolerance=tolerance)
     return result
 

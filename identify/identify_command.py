@@ -12,7 +12,7 @@ from model.unknowns import parse_known
 
 PROG = "python -m identify"
 
-__all__ = ["run"]
+__all__ = ["identify_options", "run"]
 
 
 def _warn(message):
@@ -41,24 +41,37 @@ def _check_output_directory(path, what):
         raise UserError(f"{what} {path}: is a directory; give the name of the report file to write")
 
 
-def run(args):
-    """Run the identification command; user errors raise :class:`UserError` (exit 2)."""
+def identify_options(args, robot):
+    """The :class:`~identify.options.IdentifyOptions` of the command's flags (user errors: exit 2)."""
     from .bounds import read_bounds
-    from .identification import identify
     from .least_squares import check_qp_solver
     from .noise import parse_tracker_noise
+    from .options import IdentifyOptions
 
-    robot = load_robot(args.robot)
-    known = parse_known(args.known) if args.known is not None else None
     fix = parse_names(args.fix)
     for name in fix:
         robot.parameter_index(name)  # UnknownParameterError names the parameter
-    bounds = read_bounds(args.bounds, robot) if args.bounds else None
-    tracker_noise = parse_tracker_noise(args.tracker_noise) if args.tracker_noise else None
     if args.sampling < 0:
         raise UserError(f"--sampling {args.sampling}: expected a number of samples >= 0")
     if args.qp_solver != "clarabel":
         check_qp_solver(args.qp_solver)
+    return IdentifyOptions(
+        known=parse_known(args.known) if args.known is not None else None,
+        fix=fix,
+        bounds=read_bounds(args.bounds, robot) if args.bounds else None,
+        method=args.method,
+        qp_solver=args.qp_solver,
+        tracker_noise=parse_tracker_noise(args.tracker_noise) if args.tracker_noise else None,
+        sampling=args.sampling,
+    )
+
+
+def run(args):
+    """Run the identification command; user errors raise :class:`UserError` (exit 2)."""
+    from .identification import identify
+
+    robot = load_robot(args.robot)
+    options = identify_options(args, robot)
     if args.plots:
         from .plots import require_matplotlib
 
@@ -72,8 +85,7 @@ def run(args):
     measurements = _read(args.measurements, robot)
     held_out = _read(args.validate, robot) if args.validate else None
 
-    result = identify(robot, measurements, known=known, fix=fix, bounds=bounds, method=args.method,
-                      qp_solver=args.qp_solver, tracker_noise=tracker_noise, sampling=args.sampling)
+    result = identify(robot, measurements, options)
     validation = None
     if held_out is not None:
         from .validation import validation_residuals

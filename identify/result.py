@@ -62,6 +62,8 @@ class IdentificationResult:
         Pairs of unknowns with |correlation| > 0.95.
     warnings : list of str
     sampling : SamplingResult or None
+    options : IdentifyOptions or None
+        The settings of the fit (:mod:`identify.options`).
     """
 
     robot: object
@@ -96,6 +98,7 @@ class IdentificationResult:
     tracker_noise: tuple | None = None
     state: object = field(default=None, repr=False)
     problem: object = field(default=None, repr=False)
+    options: object = None
 
     @property
     def names(self):
