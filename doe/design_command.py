@@ -111,19 +111,24 @@ def run(args):
         if path.is_dir():
             raise UserError(f"{path}: is a directory; give the name of the file to write")
 
-    result = design(robot, test_poses=test_poses, measurements=args.measurements, poses=args.poses,
-                    sigma=args.sigma, candidates=candidates, seed=args.seed, known=known, fix=fix,
-                    criterion=args.criterion, candidates_source=candidates_source)
+    from model.progress import Progress
+
+    with Progress(label="doe design") as progress:
+        result = design(robot, test_poses=test_poses, measurements=args.measurements, poses=args.poses,
+                        sigma=args.sigma, candidates=candidates, seed=args.seed, known=known, fix=fix,
+                        criterion=args.criterion, candidates_source=candidates_source, progress=progress)
     doc = design_document(result)
     for line in summary_lines(result):
         print(line)
     if args.tradeoff:
-        rows = tradeoff(result)
+        with Progress(label="doe design") as progress:
+            rows = tradeoff(result, progress=progress)
         for line in tradeoff_lines(rows, result.measurements):
             print(line)
         doc["tradeoff"] = [{"poses": r["poses"], "repeats": r["repeats"], "rho0": r["rho0"]} for r in rows]
     if args.target_rho0 is not None:
-        target = smallest_measurements(result, args.target_rho0, poses=args.poses)
+        with Progress(label="doe design") as progress:
+            target = smallest_measurements(result, args.target_rho0, poses=args.poses, progress=progress)
         print(f"target rho0 {args.target_rho0:g} mm: reached with N = {target['measurements']} "
               f"measurements on {target['poses']} poses (rho0 = {target['rho0']:.6g} mm)")
         doc["target"] = {"rho0": target["target"], "measurements": target["measurements"],

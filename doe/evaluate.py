@@ -24,13 +24,13 @@ identification or compensation fails is counted in ``failures`` and left out
 of the estimate.
 """
 
-import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from model.errors import IdentifiabilityError, RobocalError
+from model.progress import Progress
 from model.unknowns import Unknowns
 
 from .information import plan_rho0
@@ -210,45 +210,9 @@ def monte_carlo_trial(robot, plan, test_poses, *, rng, sigma, known=None, fix=()
     return compensated, uncompensated
 
 
-class ProgressBar:
-    """Plain-text progress on a stream: ``[#####-----]  512/1000 trials  3.2 s``.
-
-    On a terminal the line is redrawn (at most ``rate`` times per second);
-    elsewhere a line is printed at every tenth of the work.
-    """
-
-    def __init__(self, total, label="Monte Carlo", stream=None, width=30, rate=10.0):
-        self.total, self.label, self.width = int(total), label, width
-        self.stream = sys.stderr if stream is None else stream
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.start = time.perf_counter()
-        self.last = -np.inf
-        self.period = 1.0 / rate
-        self.next_tenth = 1
-
-    def _line(self, done):
-        filled = int(self.width * done / max(self.total, 1))
-        elapsed = time.perf_counter() - self.start
-        return (f"{self.label} [{'#' * filled}{'-' * (self.width - filled)}] "
-                f"{done:>{len(str(self.total))}}/{self.total} trials  {elapsed:.1f} s")
-
-    def update(self, done):
-        now = time.perf_counter()
-        if self.tty:
-            if now - self.last >= self.period or done == self.total:
-                self.stream.write("\r" + self._line(done))
-                self.stream.flush()
-                self.last = now
-        elif done * 10 >= self.next_tenth * self.total:
-            while done * 10 >= self.next_tenth * self.total:
-                self.next_tenth += 1
-            self.stream.write(self._line(done) + "\n")
-            self.stream.flush()
-
-    def close(self):
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+def ProgressBar(total, label="Monte Carlo", stream=None):
+    """Monte-Carlo progress on a terminal (:class:`model.progress.Progress` counting trials)."""
+    return Progress(total, label, unit="trials", stream=stream)
 
 
 def evaluate(robot, plan, *, test_poses=None, sigma=0.01, known=None, fix=(), trials=0, seed=0,

@@ -359,7 +359,7 @@ def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, s
 
 def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, candidates=10000,
            seed=0, known=None, fix=(), criterion="test-pose", refine=True, random_plans=100,
-           candidates_source=None):
+           candidates_source=None, progress=None):
     r"""Design a calibration plan: the poses that minimise rho0 (or D, A, E) for N measurements.
 
     .. math::
@@ -394,6 +394,8 @@ def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, c
     candidates_source : str, optional
         What gave the candidates, for messages (e.g. the candidates file); default
         ``--candidates K`` for a number, "the candidates" for an array.
+    progress : model.progress.Progress, optional
+        Told the name of each stage as it starts (shown on a terminal).
 
     Returns
     -------
@@ -410,12 +412,18 @@ def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, c
     """
     with single_threaded_blas():
         return _design(robot, test_poses, measurements, poses, sigma, candidates, seed, known, fix,
-                       criterion, refine, random_plans, candidates_source)
+                       criterion, refine, random_plans, candidates_source, progress)
+
+
+def _stage(progress, name):
+    if progress is not None:
+        progress.stage(name)
 
 
 def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, known, fix, criterion,
-            refine, random_plans, candidates_source):
+            refine, random_plans, candidates_source, progress=None):
     t0 = time.perf_counter()
+    _stage(progress, "candidates")
     space = build_design_space(robot, test_poses=test_poses, measurements=measurements, poses=poses,
                                sigma=sigma, candidates=candidates, seed=seed, known=known, fix=fix,
                                criterion=criterion, candidates_source=candidates_source)
@@ -423,11 +431,13 @@ def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, kno
     N = int(measurements)
 
     t = time.perf_counter()
+    _stage(progress, "relaxed design")
     main = space.relaxed(criterion)
     bound, bound_eff = space.relaxed_rho0(N)
     timings["relaxation"] = time.perf_counter() - t
 
     t = time.perf_counter()
+    _stage(progress, "exact plan and refinement")
     plan, unrefined, refined = space.plan(criterion, N, poses, refine=refine)
     rho0 = space.rho0(plan.q, plan.repeats)
     if poses is None and criterion == "test-pose" and N <= space.K:
@@ -440,6 +450,7 @@ def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, kno
     timings["plan"] = time.perf_counter() - t
 
     t = time.perf_counter()
+    _stage(progress, "comparison plans")
     if criterion == "D":
         d_plan, d_rho0 = plan, rho0
     else:
@@ -469,12 +480,14 @@ def tradeoff_poses(N, m_min):
     return sorted(values)
 
 
-def tradeoff(result, m_values=None, refine=True):
+def tradeoff(result, m_values=None, refine=True, progress=None):
     """rho0 [mm] against the number of distinct poses m for the result's N (like Table 3).
 
     Returns
     -------
     list of dict with ``poses`` (m), ``repeats`` (list), ``rho0`` [mm], ``bound`` [mm]
+
+    ``progress`` (:class:`model.progress.Progress`, optional) is told each m as it starts.
     """
     space = result.context
     N = result.measurements
@@ -482,14 +495,16 @@ def tradeoff(result, m_values=None, refine=True):
         m_values = tradeoff_poses(N, space.m_min)
     rows = []
     with single_threaded_blas():
-        for m in m_values:
+        for done, m in enumerate(m_values):
+            _stage(progress, f"trade-off m = {m} ({done + 1} of {len(m_values)})")
             plan, _, _ = space.plan(result.criterion, N, m, refine=refine)
             rows.append({"poses": int(m), "repeats": [int(r) for r in plan.repeats],
                          "rho0": space.rho0(plan.q, plan.repeats), "bound": result.bound})
     return rows
 
 
-def smallest_measurements(result, target_rho0, poses=None, refine=True, max_measurements=100000):
+def smallest_measurements(result, target_rho0, poses=None, refine=True, max_measurements=100000,
+                          progress=None):
     r"""Smallest N whose designed plan reaches ``target_rho0`` [mm].
 
     rho0 scales as :math:`1/\sqrt{N}`: the first guess is
@@ -501,6 +516,8 @@ def smallest_measurements(result, target_rho0, poses=None, refine=True, max_meas
     Returns
     -------
     dict with ``target``, ``measurements`` (N), ``poses``, ``rho0`` [mm], ``plan``
+
+    ``progress`` (:class:`model.progress.Progress`, optional) is told each N as it starts.
     """
     if not (np.isfinite(target_rho0) and target_rho0 > 0):
         raise UserError(f"--target-rho0 {target_rho0}: expected a positive rho0 in mm")
@@ -515,6 +532,7 @@ def smallest_measurements(result, target_rho0, poses=None, refine=True, max_meas
 
     def rho0_of(n):
         if n not in cache:
+            _stage(progress, f"plan for N = {n}")
             with single_threaded_blas():
                 plan, _, _ = space.plan(result.criterion, n, poses, refine=refine)
             cache[n] = (plan, space.rho0(plan.q, plan.repeats))

@@ -223,6 +223,28 @@ class Robot:
             o[part] = p.T
         return R, o
 
+    def joint_origins(self, q, deviations=None):
+        """Origin of each joint's frame (on its axis) in the robot base frame: the robot's skeleton.
+
+        Parameters
+        ----------
+        q : array, shape (K, n_joints), [deg or mm]
+        deviations : mapping name -> [mm or deg], optional
+
+        Returns
+        -------
+        array, shape (K, n_joints, 3), [mm]
+            Joint 1 first; the frame just before the joint's element of the chain.
+        """
+        q = self.check_joints(q)
+        d = self.deviation_vector(deviations)
+        elements = self._cache["joint_elements"]
+        out = np.empty((q.shape[0], len(elements), 3))
+        for part in self._chunks(q.shape[0]):
+            _, _, _, origins = self._frames(q[part], d, elements)
+            out[part] = origins.transpose(1, 2, 0)
+        return out
+
     def positions(self, q, deviations=None, points=None):
         r"""Positions of flange-frame points in the robot base frame.
 

@@ -85,14 +85,14 @@ def test_rms_confidence_interval_covers_the_true_rms():
     assert 0.92 <= covered / 400 <= 0.98
 
 
-def test_progress_bar_prints_tenths_off_terminal():
+def test_progress_bar_is_quiet_off_terminal():
+    # Issue 12: progress only on a terminal; a log file or a pipe gets nothing.
     out = io.StringIO()
     bar = ProgressBar(20, stream=out)
     for k in range(20):
         bar.update(k + 1)
     bar.close()
-    lines = out.getvalue().splitlines()
-    assert len(lines) == 10 and lines[-1].startswith("Monte Carlo [") and "20/20 trials" in lines[-1]
+    assert out.getvalue() == ""
 
 
 def test_cli_report_prediction_only(tmp_path, capsys):
@@ -116,7 +116,7 @@ def test_cli_report_with_trials(tmp_path, capsys):
     assert doc["trials"] == 50 and doc["mc_ci95"][0] < doc["mc_rho0"] < doc["mc_ci95"][1]
     assert doc["rho0"] == pytest.approx(eq40([-10.0, 10.0], 20.0, 1.0), rel=1e-9)
     captured = capsys.readouterr()
-    assert "50/50 trials" in captured.err and "Monte Carlo" in captured.out
+    assert captured.err == "" and "Monte Carlo" in captured.out    # no progress off a terminal
 
 
 @pytest.mark.parametrize("plan_text, flags, message", [
