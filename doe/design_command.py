@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.cli_support import parse_joint_values, parse_names, write_files_atomic
+from model.cli_support import check_outputs, parse_joint_values, parse_names, robot_input, write_files_atomic
 from model.errors import UserError
 
 __all__ = ["run", "summary_lines"]
@@ -80,6 +80,8 @@ def run(args):
     from .plan import plan_to_csv
     from .result import design_document
 
+    check_outputs([("-o", args.output), ("--report", args.report)],
+                  [("candidates file", args.candidates_file), robot_input(args.robot)])
     robot = load_robot(args.robot)
     test_poses = None
     if args.test_pose:
@@ -102,14 +104,6 @@ def run(args):
     if args.target_rho0 is not None and not (np.isfinite(args.target_rho0) and args.target_rho0 > 0):
         raise UserError(f"--target-rho0 {args.target_rho0}: expected a positive rho0 in mm")
     out_plan, out_report = Path(args.output), Path(args.report)
-    if out_plan.resolve() == out_report.resolve():
-        raise UserError(f"-o and --report both name {out_plan}: give two different files")
-    for path in (out_plan, out_report):
-        directory = path.parent if str(path.parent) else Path(".")
-        if not directory.is_dir():
-            raise UserError(f"{path}: directory {directory} does not exist")
-        if path.is_dir():
-            raise UserError(f"{path}: is a directory; give the name of the file to write")
 
     from model.progress import Progress
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.cli_support import parse_joint_values, parse_names, write_text_atomic
+from model.cli_support import check_outputs, parse_joint_values, parse_names, robot_input, write_text_atomic
 from model.errors import UserError
 
 __all__ = ["run", "evaluation_document", "monte_carlo_warnings"]
@@ -82,6 +82,7 @@ def run(args):
     from .plan import check_plan, read_plan
     from .simulate import DEFAULT_DEVIATION_STD
 
+    check_outputs([("--report", args.report)], [("plan", args.plan), robot_input(args.robot)])
     robot = load_robot(args.robot)
     plan = read_plan(args.plan, robot)
     check_plan(plan, robot, args.plan, "python -m doe evaluate")
@@ -99,8 +100,6 @@ def run(args):
         raise UserError(f"--sigma {args.sigma}: expected a std > 0 in mm")
     if args.trials < 0:
         raise UserError(f"--trials {args.trials}: expected a number of trials >= 0")
-    if args.report and not Path(args.report).parent.is_dir():
-        raise UserError(f"{args.report}: directory {Path(args.report).parent} does not exist")
     progress = ProgressBar(args.trials) if args.trials else None
     result = evaluate(robot, plan, test_poses=test_poses, sigma=args.sigma, known=known, fix=fix,
                       trials=args.trials, seed=args.seed, progress=progress, source=str(args.plan))

@@ -1,15 +1,13 @@
 """``python -m doe simulate PLAN.csv -o MEAS.csv ...``: one synthetic measurement campaign."""
 
 import json
-import os
-from pathlib import Path
 
 import numpy as np
 
-from model.cli_support import write_files_atomic
+from model.cli_support import check_outputs, robot_input, write_files_atomic
 from model.errors import UserError
 
-__all__ = ["run", "parse_number_list", "check_output_paths"]
+__all__ = ["run", "parse_number_list"]
 
 
 def parse_number_list(text, count, flag, what):
@@ -23,33 +21,6 @@ def parse_number_list(text, count, flag, what):
     return values
 
 
-def check_output_paths(plan, output, truth=None):
-    """One-line errors, before anything is written, for output paths that cannot be written.
-
-    ``-o`` and ``--truth`` must name files (not directories) in existing
-    directories, differ from each other and from the plan read.
-    """
-    named = [("-o", output)] + ([("--truth", truth)] if truth else [])
-    for flag, out in named:
-        path = Path(out)
-        parent = path.parent
-        if not parent.is_dir():
-            raise UserError(f"{flag} {out}: directory {parent} does not exist")
-        if path.is_dir():
-            raise UserError(f"{flag} {out}: is a directory; give the name of the file to write")
-        if _same_file(path, plan):
-            raise UserError(f"{flag} {out}: is the plan being read; give another file name")
-    if truth and _same_file(Path(output), Path(truth)):
-        raise UserError(f"-o {output} and --truth {truth} name the same file; give two different names")
-
-
-def _same_file(a, b):
-    a, b = Path(a), Path(b)
-    if a.exists() and b.exists():
-        return os.path.samefile(a, b)
-    return a.resolve() == b.resolve()
-
-
 def run(args):
     from model import load_robot
 
@@ -57,6 +28,8 @@ def run(args):
     from .simulate import DEFAULT_DEVIATION_STD, simulate, truth_document
     from identify.measurements import measurements_to_csv
 
+    check_outputs([("-o", args.output), ("--truth", args.truth)],
+                  [("plan", args.plan), robot_input(args.robot)])
     robot = load_robot(args.robot)
     plan = read_plan(args.plan, robot)
     check_plan(plan, robot, args.plan, "python -m doe simulate")
@@ -71,7 +44,6 @@ def run(args):
     if args.deviation_std is not None:
         deviation_std = parse_number_list(args.deviation_std, 2, "--deviation-std",
                                           "MM,DEG >= 0 (std of length and angle deviations)")
-    check_output_paths(args.plan, args.output, args.truth)
     rng = np.random.default_rng(args.seed)
     measurements, truth = simulate(robot, plan, rng=rng, sigma=sigma, tracker_noise=tracker,
                                    deviation_std=deviation_std, stations=args.stations,

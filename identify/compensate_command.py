@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.cli_support import write_text_atomic
+from model.cli_support import check_outputs, write_text_atomic
 from model.errors import DataFileError
 
 __all__ = ["run", "read_targets", "read_result"]
@@ -50,6 +50,7 @@ def run(args):
     from .compensate import TargetError, compensate, predicted_tcp_error
     from .measurements import radians_message
 
+    check_outputs([("-o", args.output)], [("targets file", args.targets), ("result file", args.result)])
     model = read_result(args.result)
     robot = model.nominal
     header, body, lines, q = read_targets(args.targets, robot)

@@ -5,7 +5,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from model.cli_support import parse_names, write_text_atomic
+from model.cli_support import check_outputs, parse_names, robot_input, write_files_atomic
 from model.errors import UserError
 from model.robot_file import load_robot
 from model.unknowns import parse_known
@@ -31,14 +31,6 @@ def _read(path, robot):
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return measurements
-
-
-def _check_output_directory(path, what):
-    directory = Path(path).parent
-    if str(directory) and not directory.is_dir():
-        raise UserError(f"{what} {path}: directory {directory} does not exist")
-    if what == "-o" and Path(path).is_dir():
-        raise UserError(f"{what} {path}: is a directory; give the name of the report file to write")
 
 
 def identify_options(args, robot):
@@ -79,8 +71,15 @@ def run(args):
         plots = Path(args.plots)
         if plots.exists() and not plots.is_dir():
             raise UserError(f"--plots {plots}: exists and is not a directory")
-        _check_output_directory(plots.resolve(), "--plots")
-    _check_output_directory(args.output, "-o")
+        if not plots.resolve().parent.is_dir():
+            raise UserError(f"--plots {plots}: directory {plots.parent} does not exist")
+    from .plots import PLOT_FILES
+
+    plot_files = ([("--plots", Path(args.plots) / name) for name in PLOT_FILES]
+                  if args.plots and Path(args.plots).is_dir() else [])
+    check_outputs([("-o", args.output)] + plot_files,
+                  [("measurement file", args.measurements), ("--validate file", args.validate),
+                   robot_input(args.robot), ("--bounds file", args.bounds)])
 
     measurements = _read(args.measurements, robot)
     held_out = _read(args.validate, robot) if args.validate else None
@@ -101,11 +100,9 @@ def run(args):
         from .plots import render_plots
 
         pngs = render_plots(result, measurements)
-    if pngs is not None:
-        from .plots import write_plots
-
-        write_plots(args.plots, pngs)
-    write_text_atomic(args.output, text)
+    # Whole or not at all: a failed write (full disk) leaves no plot, no directory, no report.
+    files = [(Path(args.plots) / name, data) for name, data in pngs.items()] if pngs else []
+    write_files_atomic(files + [(args.output, text)], directories=[args.plots] if pngs else [])
 
     sys.stdout.write(format_tables(result, robot, validation=validation))
     print(f"wrote {args.output}" + (f" and plots in {args.plots}" if pngs is not None else ""))

@@ -11,13 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from model.cli_support import write_bytes_atomic
 from model.errors import UserError
 
-__all__ = ["render_plots", "write_plots", "require_matplotlib"]
+__all__ = ["render_plots", "write_plots", "require_matplotlib", "PLOT_FILES"]
 
 HISTOGRAMS = "residual_histograms.png"
 PER_CONFIGURATION = "residuals_per_configuration.png"
+#: the files ``--plots DIR`` writes.
+PLOT_FILES = (HISTOGRAMS, PER_CONFIGURATION)
 
 
 def require_matplotlib():
@@ -79,15 +80,11 @@ def render_plots(result, measurements):
 
 
 def write_plots(directory, pngs):
-    """Write each PNG whole or not at all into ``directory`` (created if missing)."""
+    """Write the PNGs into ``directory`` (created if missing), all whole or none, and no new directory
+    left behind when a write fails."""
+    from model.cli_support import write_files_atomic
+
     directory = Path(directory)
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UserError(f"--plots {directory}: cannot create the directory ({e})") from None
-    written = []
-    for name, data in pngs.items():
-        path = directory / name
-        write_bytes_atomic(path, data)
-        written.append(path)
-    return written
+    paths = [directory / name for name in pngs]
+    write_files_atomic(list(zip(paths, pngs.values())), directories=[directory])
+    return paths

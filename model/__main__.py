@@ -33,10 +33,11 @@ def _show(args):
 
 
 def _reduce(args):
-    from .cli_support import write_text_atomic
+    from .cli_support import check_outputs, write_text_atomic
     from .reduction import reduce_structure_file
     from .robot_file import dump_robot_toml
 
+    check_outputs([("-o", args.output)], [("structure file", args.structure)])
     robot, report = reduce_structure_file(args.structure)
     text = dump_robot_toml(robot)
     if args.output:

@@ -1,15 +1,18 @@
 """Shared command-line plumbing: one-line errors with exit status 2, whole-file writes."""
 
-import math
 import argparse
+import errno
+import math
 import os
+import stat
 import sys
 import tempfile
 from pathlib import Path
 
 from .errors import UserError
 
-__all__ = ["OneLineArgumentParser", "run_command", "write_text_atomic", "write_bytes_atomic", "write_files_atomic", "parse_names", "parse_joint_values"]
+__all__ = ["OneLineArgumentParser", "run_command", "write_text_atomic", "write_bytes_atomic", "write_files_atomic", "check_outputs",
+           "robot_input",            "parse_names", "parse_joint_values"]
 
 
 class OneLineArgumentParser(argparse.ArgumentParser):
@@ -19,18 +22,28 @@ class OneLineArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} -h')\n")
 
 
+def _silence_stdout():
+    """Point file descriptor 1 at /dev/null so that the interpreter's final flush cannot fail."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 def run_command(function, args, prog):
     """Call ``function(args)``; a :class:`UserError` becomes one stderr line and status 2.
 
-    Returns the process exit status.
+    A closed pipe on stdout (``| head``) ends quietly with status 1; a stdout
+    that cannot be written (``> /dev/full``: no space left) is one stderr
+    line and status 2, never a traceback. Returns the process exit status.
     """
     try:
         status = function(args)
         sys.stdout.flush()
     except BrokenPipeError:
         # The reader went away (``| head``): not an error of ours, and no traceback at exit.
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
+        _silence_stdout()
         return 1
     except UserError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
@@ -38,11 +51,18 @@ def run_command(function, args, prog):
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
+    except OSError as e:
+        if e.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EFBIG, errno.EROFS, errno.EBADF):
+            raise
+        _silence_stdout()
+        print(f"{prog}: error: cannot write the standard output ({e.strerror or e}); "
+              "give an output file with -o or free some space", file=sys.stderr)
+        return 2
     return 0 if status is None else int(status)
 
 
 def write_text_atomic(path, text):
-    """Write ``text`` to ``path`` whole or not at all (temporary file + rename)."""
+    """Write ``text`` to ``path`` whole or not at all (see :func:`write_bytes_atomic`)."""
     write_bytes_atomic(path, text.encode("utf-8"))
 
 
@@ -56,27 +76,52 @@ def _file_mode(path):
         return 0o666 & ~umask
 
 
-def write_bytes_atomic(path, data):
-    """Write ``data`` to ``path`` whole or not at all (temporary file + rename).
+def _writes_directly(path):
+    """Whether ``path`` is written in place: an existing non-regular file (a device, a FIFO,
+    ``/dev/stdout``) or anything under ``/dev`` or ``/proc``; such files cannot be replaced by a
+    rename without destroying them (a device node would become a regular file)."""
+    text = os.path.abspath(str(path))
+    if text.startswith(("/dev/", "/proc/")):
+        return True
+    try:
+        return not stat.S_ISREG(os.stat(path).st_mode)
+    except OSError:
+        return False
 
-    The file gets the permissions an ordinary write would give it (``mkstemp``'s
-    temporary is 0600), or keeps those of the file it replaces.
+
+def write_bytes_atomic(path, data):
+    """Write ``data`` to ``path`` whole or not at all.
+
+    A regular file (or a new one) is written to a temporary file in its
+    directory and renamed over it; a symbolic link is followed, so its target
+    is written and the link stays. A non-regular file (a device, a FIFO,
+    ``/dev/stdout``) is written directly, in place. The file gets the
+    permissions an ordinary write would give it (``mkstemp``'s temporary is
+    0600), or keeps those of the file it replaces.
     """
     path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise UserError(f"{path}: directory {directory} does not exist")
     if path.is_dir():
         raise UserError(f"{path}: is a directory; give the name of the file to write")
+    if _writes_directly(path):
+        try:
+            with open(path, "wb") as f:
+                f.write(data)
+        except OSError as e:
+            raise UserError(f"{path}: cannot write ({e.strerror or e})") from None
+        return
+    target = Path(os.path.realpath(path))  # through symbolic links: write the file, keep the link
+    directory = target.parent
+    if not directory.is_dir():
+        raise UserError(f"{path}: directory {path.parent} does not exist")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=directory)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=directory)
     except OSError as e:
         raise UserError(f"{path}: cannot write ({e.strerror or e})") from None
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
-        os.chmod(tmp, _file_mode(path))
-        os.replace(tmp, path)
+        os.chmod(tmp, _file_mode(target))
+        os.replace(tmp, target)
     except BaseException as e:
         try:
             os.unlink(tmp)
@@ -87,32 +132,113 @@ def write_bytes_atomic(path, data):
         raise
 
 
-def write_files_atomic(files):
-    """Write every ``(path, text)`` whole, or leave the files as they were before the call.
+def write_files_atomic(files, directories=()):
+    """Write every ``(path, text or bytes)`` whole, or leave everything as it was before the call.
 
-    Each file is written by :func:`write_text_atomic`; when a
-    later one fails, the files written before it are put back: removed when
-    this call created them, else rewritten with their previous content.
+    Each file is written by :func:`write_bytes_atomic`. ``directories`` are
+    created first when missing (``--plots DIR``). When a later write fails,
+    the files written before it are put back (removed when this call created
+    them, else rewritten with their previous content) and the directories this
+    call created are removed again.
     """
-    written = []
+    created, written = [], []
     try:
-        for path, text in files:
+        for directory in directories:
+            directory = Path(directory)
+            missing = []
+            d = directory
+            while not d.exists():
+                missing.append(d)
+                d = d.parent
+            for d in reversed(missing):
+                try:
+                    d.mkdir()
+                except OSError as e:
+                    raise UserError(f"{directory}: cannot create the directory ({e.strerror or e})") from None
+                created.append(d)
+        for path, content in files:
             previous = None
-            if os.path.isfile(path):
-                with open(path, newline="") as f:
+            if not _writes_directly(path) and os.path.isfile(path):
+                with open(path, "rb") as f:
                     previous = f.read()
-            write_text_atomic(path, text)
+            if isinstance(content, str):
+                write_text_atomic(path, content)
+            else:
+                write_bytes_atomic(path, content)
             written.append((path, previous))
     except BaseException:
         for path, previous in reversed(written):
             try:
+                if _writes_directly(path):
+                    continue
                 if previous is None:
-                    os.unlink(path)
+                    os.unlink(os.path.realpath(path))
                 else:
-                    write_text_atomic(path, previous)
+                    write_bytes_atomic(path, previous)
             except (OSError, UserError):
                 pass
+        for d in reversed(created):
+            try:
+                d.rmdir()
+            except OSError:
+                pass
         raise
+
+
+def robot_input(name_or_path):
+    """``("robot file", path)`` for a robot given as a file, None paths for a built-in name
+    (an entry of :func:`check_outputs`'s inputs)."""
+    from .robot_file import BUILT_IN_ROBOTS
+
+    return ("robot file", None if str(name_or_path) in BUILT_IN_ROBOTS else name_or_path)
+
+
+def _same_file(a, b):
+    """Whether paths ``a`` and ``b`` name one file, after resolving links (also when missing)."""
+    try:
+        if os.path.exists(a) and os.path.exists(b):
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_outputs(outputs, inputs=()):
+    """One-line errors, before any work, for outputs that cannot or must not be written.
+
+    Parameters
+    ----------
+    outputs : sequence of (flag, path)
+        The files the command will write (``("-o", "result.json")``); None paths are skipped.
+    inputs : sequence of (what, path)
+        The files it reads (``("measurement file", "meas.csv")``); None paths are skipped.
+
+    Raises
+    ------
+    UserError
+        An output that is a directory, lies in a directory that does not
+        exist, is one of the inputs (same file after resolving links: writing
+        it would destroy the data; compensating a targets file in place would
+        correct it twice on the next run), or is named by two output flags.
+    """
+    outputs = [(flag, path) for flag, path in outputs if path is not None]
+    inputs = [(what, path) for what, path in inputs if path is not None]
+    for flag, out in outputs:
+        path = Path(out)
+        if path.is_dir():
+            raise UserError(f"{flag} {out}: is a directory; give the name of the file to write")
+        if not _writes_directly(path):
+            directory = Path(os.path.realpath(path)).parent
+            if not directory.is_dir():
+                raise UserError(f"{flag} {out}: directory {path.parent} does not exist")
+        for what, source in inputs:
+            if _same_file(path, source):
+                raise UserError(f"{flag} {out}: is the {what} being read; writing it would destroy "
+                                "the input: give another file name")
+    for i, (flag_a, a) in enumerate(outputs):
+        for flag_b, b in outputs[i + 1:]:
+            if not _writes_directly(a) and _same_file(a, b):
+                raise UserError(f"{flag_a} {a} and {flag_b} {b} name the same file; give two different names")
 
 
 def parse_names(text):
