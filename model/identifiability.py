@@ -12,7 +12,11 @@ import numpy as np
 
 from .unknowns import Unknowns, measurement_jacobian
 
-__all__ = ["IdentifiabilityReport", "check_identifiability", "column_rank_report", "greedy_column_selection",
+#: A unit-scaled column whose part orthogonal to the others (or a singular value relative to the
+#: largest) is below this is numerically dependent on them.
+RANK_RTOL = 1e-9
+
+__all__ = ["RANK_RTOL", "duplicated_terms", "IdentifiabilityReport", "check_identifiability", "column_rank_report", "greedy_column_selection",
            "random_configurations", "scaled_columns"]
 
 
@@ -149,3 +153,47 @@ def check_identifiability(robot, known=None, fix=(), n_configs=60, seed=0, rtol=
     q = random_configurations(robot, n_configs, rng)
     H = measurement_jacobian(robot, q, unknowns).reshape(-1, unknowns.size)
     return column_rank_report(H, unknowns.names, rtol=rtol)
+
+
+def duplicated_terms(robot, unknowns, n_configs=60, seed=0):
+    r"""Non-geometric terms whose Jacobian columns depend on the other unknowns' columns.
+
+    The measurement Jacobian stacked over ``n_configs`` configurations drawn in the
+    joint limits, columns unit-scaled, visited geometric and nuisance unknowns
+    first and the non-geometric terms after (:func:`greedy_column_selection`,
+    threshold :data:`RANK_RTOL`): a term whose column lies in the span of those
+    kept before it duplicates them (a constant term duplicates a joint offset;
+    an order-1 sine does not) and is removed.
+
+    Returns
+    -------
+    dict name -> str
+        The removed terms, each with the combination it equals (``+1.00*dq2``)
+        or ``"moves no measurement"``.
+    """
+    key = ("duplicated", unknowns.names, n_configs, seed)
+    cache = robot._cache
+    if key in cache:
+        return dict(cache[key])
+    rng = np.random.default_rng(seed)
+    q = random_configurations(robot, n_configs, rng)
+    H = measurement_jacobian(robot, q, unknowns).reshape(-1, unknowns.size)
+    names = unknowns.names
+    terms = set(robot.nongeometric_parameter_names)
+    order = [i for i, n in enumerate(names) if n not in terms] + [i for i, n in enumerate(names) if n in terms]
+    kept, _ = greedy_column_selection(H, order, rtol=RANK_RTOL)
+    Hs = scaled_columns(H)
+    removed = {}
+    for i in order:
+        if names[i] not in terms or i in kept:
+            continue
+        if not np.any(Hs[:, i]):
+            removed[names[i]] = "moves no measurement"
+            continue
+        basis = list(kept)
+        coef, *_ = np.linalg.lstsq(Hs[:, basis], Hs[:, i], rcond=None)
+        big = np.argsort(-np.abs(coef))
+        removed[names[i]] = " ".join(f"{coef[k]:+.2f}*{names[basis[k]]}" for k in big[:4]
+                                     if abs(coef[k]) > 0.05)
+    cache[key] = tuple(removed.items())
+    return removed

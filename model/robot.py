@@ -35,6 +35,9 @@ class Robot:
         Box [mm] in the robot base frame in which every reference point must lie.
     known : tuple of str
         Groups treated as known by default: ``"base"``, ``"tool"``.
+    nongeometric : NonGeometricModel or None
+        Gravity compliance and harmonic joint terms (:mod:`model.nongeometric`);
+        their coefficients follow the geometric parameters in model order.
     """
 
     name: str
@@ -46,6 +49,7 @@ class Robot:
     workcell: tuple | None = None
     known: tuple = ()
     source: str = "<robot>"
+    nongeometric: object = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     #: Configurations evaluated together: enough to amortise Python's overhead,
@@ -70,7 +74,21 @@ class Robot:
         c["kinds"] = [e.kind for e in self.chain]
         c["axes"] = [e.axis for e in self.chain]
         c["base_values"] = np.array([e.value for e in self.chain])
-        c["index"] = {self.chain[i].param: k for k, i in enumerate(param_elements)}
+        names = [self.chain[i].param for i in param_elements]
+        ng = self.nongeometric
+        if ng is not None and ng.n_terms == 0:
+            ng = None
+            set_(self, "nongeometric", None)
+        if ng is not None:
+            names += list(ng.term_names)
+            # Jacobian elements: the parameters' and, after them, the joints carrying terms.
+            extra = sorted({c["joint_elements"][j - 1] for j in ng.term_joints} - set(param_elements))
+            c["jacobian_elements"] = param_elements + extra
+            c["term_columns"] = [c["jacobian_elements"].index(c["joint_elements"][j - 1])
+                                 for j in ng.term_joints]
+        c["names"] = tuple(names)
+        c["n_geometric"] = len(param_elements)
+        c["index"] = {n: k for k, n in enumerate(names)}
 
     # ----------------------------------------------------------------- names
     @property
@@ -83,24 +101,40 @@ class Robot:
 
     @property
     def parameter_names(self):
-        """Calibration parameters in model order (SPEC's order for built-ins)."""
-        return tuple(self.chain[i].param for i in self._cache["param_elements"])
+        """Calibration parameters in model order (SPEC's order for built-ins), the
+        non-geometric coefficients last."""
+        return self._cache["names"]
+
+    @property
+    def geometric_parameter_names(self):
+        """The chain's parameters (model order), without the non-geometric coefficients."""
+        return self._cache["names"][:self._cache["n_geometric"]]
+
+    @property
+    def nongeometric_parameter_names(self):
+        """The non-geometric coefficients (``cJ``, ``hsJ_K``, ``hcJ_K``), model order."""
+        return self._cache["names"][self._cache["n_geometric"]:]
 
     @property
     def parameter_units(self):
-        """``"mm"`` or ``"deg"`` per parameter, in model order."""
-        return tuple(self.chain[i].unit for i in self._cache["param_elements"])
+        """``"mm"`` or ``"deg"`` per parameter (``"deg/kN·m"`` for compliances), in model order."""
+        units = tuple(self.chain[i].unit for i in self._cache["param_elements"])
+        return units if self.nongeometric is None else units + self.nongeometric.term_units
 
     @property
     def nominal(self):
         """Nominal value [mm or deg] per parameter, in model order."""
-        return np.array([self.chain[i].value for i in self._cache["param_elements"]])
+        values = np.array([self.chain[i].value for i in self._cache["param_elements"]])
+        return values if self.nongeometric is None else np.concatenate([values, self.nongeometric.nominal])
 
     @property
     def parameter_bounds(self):
         """Mapping name -> (lo, hi) on the deviation, for parameters that have bounds."""
-        return {self.chain[i].param: self.chain[i].bounds
-                for i in self._cache["param_elements"] if self.chain[i].bounds is not None}
+        out = {self.chain[i].param: self.chain[i].bounds
+               for i in self._cache["param_elements"] if self.chain[i].bounds is not None}
+        if self.nongeometric is not None:
+            out.update(self.nongeometric.bounds)
+        return out
 
     @property
     def joint_elements(self):
@@ -129,7 +163,7 @@ class Robot:
 
         deviations : mapping name -> value [mm or deg], array of shape (n_params,), or None.
         """
-        n = len(self._cache["param_elements"])
+        n = len(self._cache["names"])
         if deviations is None:
             return np.zeros(n)
         if isinstance(deviations, dict):
@@ -150,8 +184,10 @@ class Robot:
             e = chain[i]
             chain[i] = ChainElement(e.transform, e.value + d[k], e.joint, e.direction,
                                     e.limits, e.param, e.bounds)
-        return Robot(self.name, self.description, tuple(chain), self.tool_points, self.tcp,
-                     self.test_pose, self.workcell, self.known, self.source)
+        ng = self.nongeometric
+        if ng is not None:   # the torques keep their nominal geometry (model.nongeometric)
+            ng = ng.with_values(ng.nominal + d[self._cache["n_geometric"]:])
+        return self.replace(chain=tuple(chain), nongeometric=ng)
 
     def calibrated(self, deviations, tool_points):
         """The robot as calibrated: nominal plus ``deviations``, the reference points at
@@ -166,7 +202,8 @@ class Robot:
         """A copy with some attributes changed (``tool_points``, ``known``, ...)."""
         fields = dict(name=self.name, description=self.description, chain=self.chain,
                       tool_points=self.tool_points, tcp=self.tcp, test_pose=self.test_pose,
-                      workcell=self.workcell, known=self.known, source=self.source)
+                      workcell=self.workcell, known=self.known, source=self.source,
+                      nongeometric=self.nongeometric)
         fields.update(changes)
         return Robot(**fields)
 
@@ -192,7 +229,16 @@ class Robot:
             values[e] += float(d[k])
         for k, e in enumerate(c["joint_elements"]):
             values[e] = values[e] + self.chain[e].direction * q[:, k]
+        if self.nongeometric is not None:
+            n = self.nongeometric.joint_offsets(q, self._coefficients(d))
+            for k in sorted(set(self.nongeometric.term_joints)):
+                e = c["joint_elements"][k - 1]
+                values[e] = values[e] + n[:, k - 1]
         return values
+
+    def _coefficients(self, d):
+        """Non-geometric coefficients: nominal plus their deviations in ``d``."""
+        return self.nongeometric.nominal + d[self._cache["n_geometric"]:]
 
     def _frames(self, q, d, record=()):
         c = self._cache
@@ -313,8 +359,17 @@ class Robot:
         -------
         array, shape (K, n_points, 3, n_params), [mm/mm or mm/deg]
         """
-        elements = self._cache["param_elements"]
-        return self._point_jacobian(q, deviations, elements, np.ones(len(elements)), points)
+        c = self._cache
+        if self.nongeometric is None:
+            elements = c["param_elements"]
+            return self._point_jacobian(q, deviations, elements, np.ones(len(elements)), points)
+        # d p / d a_t = B_t(q) * (d p / d value of joint j_t's element).
+        q = self.check_joints(q)
+        elements = c["jacobian_elements"]
+        J = self._point_jacobian(q, deviations, elements, np.ones(len(elements)), points)
+        B = self.nongeometric.basis(q)
+        terms = J[..., c["term_columns"]] * B[:, None, None, :]
+        return np.concatenate([J[..., :c["n_geometric"]], terms], axis=-1)
 
     def joint_jacobian(self, q, deviations=None, points=None):
         r"""Joint Jacobian :math:`\partial p_{kj} / \partial q` in the controller's convention.
@@ -324,8 +379,17 @@ class Robot:
         array, shape (K, n_points, 3, n_joints), [mm/deg or mm/mm]
         """
         elements = self._cache["joint_elements"]
+        if self.nongeometric is not None:
+            q = self.check_joints(q)
+            J = self._point_jacobian(q, deviations, elements, np.ones(len(elements)), points)
+            return J @ self._joint_value_jacobian(q, deviations)[:, None]
         scale = np.array([self.chain[e].direction for e in elements])
         return self._point_jacobian(q, deviations, elements, scale, points)
+
+    def _joint_value_jacobian(self, q, deviations):
+        """d (joint element value) / d q: array (K, n_joints, n_joints) (with non-geometric terms)."""
+        d = self.deviation_vector(deviations)
+        return self.nongeometric.joint_value_jacobian(q, self._coefficients(d))
 
     def flange_joint_jacobian(self, q, deviations=None):
         r"""Flange twist per joint unit: rows (v_F [mm], omega [rad]) per deg (or mm).
@@ -337,12 +401,17 @@ class Robot:
         q = self.check_joints(q)
         d = self.deviation_vector(deviations)
         elements = self._cache["joint_elements"]
-        scale = np.array([self.chain[e].direction for e in elements])
+        if self.nongeometric is None:
+            scale = np.array([self.chain[e].direction for e in elements])
+        else:
+            scale = np.ones(len(elements))
         out = np.empty((q.shape[0], 6, len(elements)))
         for part in self._chunks(q.shape[0]):
             _, w, v = self._twists(q[part], d, elements, scale)
             out[part, :3] = v.transpose(1, 0, 2)
             out[part, 3:] = w.transpose(1, 0, 2)
+        if self.nongeometric is not None:
+            out = out @ self._joint_value_jacobian(q, d)
         return out
 
     def tool_point_jacobian(self, q, deviations=None):

@@ -18,8 +18,9 @@ BUILT_IN_ROBOTS = ("kr270", "planar2r")
 
 _TOP_KEYS = {
     "schema_version", "name", "description", "known", "tool_points", "tcp",
-    "test_pose", "workcell", "chain",
+    "test_pose", "workcell", "chain", "nongeometric",
 }
+_NONGEOMETRIC_KEYS = {"gravity", "harmonics", "masses", "payload", "gravity_direction", "values", "bounds"}
 _ELEMENT_KEYS = {"T", "value", "joint", "direction", "limits", "param", "bounds"}
 _KNOWN_GROUPS = ("base", "tool")
 
@@ -202,10 +203,127 @@ def robot_from_dict(document, source="<robot>"):
         if any(a >= b for a, b in zip(lo, hi)):
             raise RobotFileError(source, "workcell", "reversed box: min must be below max on every axis")
         workcell = (lo, hi)
-    return Robot(
+    nongeometric = None
+    if "nongeometric" in document:
+        nongeometric = _nongeometric(source, document["nongeometric"], tuple(chain), n_joints)
+    robot = Robot(
         name=name, description=description, chain=tuple(chain), tool_points=tool_points,
         tcp=tcp, test_pose=test_pose, workcell=workcell, known=tuple(known), source=source,
+        nongeometric=nongeometric,
     )
+    clash = set(robot.geometric_parameter_names) & set(robot.nongeometric_parameter_names)
+    if clash:
+        raise RobotFileError(source, "nongeometric", f"parameter name {sorted(clash)[0]!r} is also a chain "
+                                                     "parameter; rename the chain's")
+    return robot
+
+
+def _joint_index(source, key, x, n_joints):
+    if isinstance(x, bool) or not isinstance(x, int) or not 1 <= x <= n_joints:
+        raise RobotFileError(source, key, f"expected a joint index 1..{n_joints}, got {x!r}")
+    return x
+
+
+def _nongeometric(source, raw, chain, n_joints):
+    """The ``[nongeometric]`` table -> NonGeometricModel (model.nongeometric)."""
+    from .nongeometric import Mass, NonGeometricModel, default_gravity_joints
+
+    if not isinstance(raw, dict):
+        raise RobotFileError(source, "nongeometric", "expected a table (gravity, harmonics, masses, payload)")
+    unknown = set(raw) - _NONGEOMETRIC_KEYS
+    if unknown:
+        raise RobotFileError(source, f"nongeometric.{sorted(unknown)[0]}",
+                             f"unknown key; allowed: {', '.join(sorted(_NONGEOMETRIC_KEYS))}")
+    joint_kind = {e.joint: e.kind for e in chain if e.joint is not None}
+
+    def revolute(key, j):
+        if joint_kind[j] != "R":
+            raise RobotFileError(source, key, f"joint {j} is prismatic; gravity compliance and harmonics "
+                                              "are modelled for revolute joints")
+        return j
+
+    masses = []
+    for i, m in enumerate(raw.get("masses", [])):
+        key = f"nongeometric.masses[{i}]"
+        if not isinstance(m, dict) or set(m) != {"link", "mass", "com"}:
+            raise RobotFileError(source, key, "expected { link = J, mass = KG, com = [x, y, z] } (mm)")
+        mass = _number(source, f"{key}.mass", m["mass"])
+        if mass < 0:
+            raise RobotFileError(source, f"{key}.mass", f"expected a mass >= 0 kg, got {mass}")
+        masses.append(Mass(_joint_index(source, f"{key}.link", m["link"], n_joints), mass,
+                           tuple(_vector(source, f"{key}.com", m["com"], 3))))
+    payload = None
+    if "payload" in raw:
+        pl = raw["payload"]
+        if not isinstance(pl, dict) or not {"mass"} <= set(pl) <= {"mass", "com"}:
+            raise RobotFileError(source, "nongeometric.payload", "expected { mass = KG, com = [x, y, z] } (mm in F)")
+        if not masses:
+            raise RobotFileError(source, "nongeometric.payload", "a payload needs the link masses "
+                                 "(masses = [...]); without them the lumped coefficient includes the payload")
+        mass = _number(source, "nongeometric.payload.mass", pl["mass"])
+        if mass < 0:
+            raise RobotFileError(source, "nongeometric.payload.mass", f"expected a mass >= 0 kg, got {mass}")
+        payload = Mass(None, mass, tuple(_vector(source, "nongeometric.payload.com", pl.get("com", [0, 0, 0]), 3)))
+    direction = (0.0, 0.0, -1.0)
+    if "gravity_direction" in raw:
+        direction = _vector(source, "nongeometric.gravity_direction", raw["gravity_direction"], 3)
+        if math.hypot(*direction) == 0:
+            raise RobotFileError(source, "nongeometric.gravity_direction", "expected a non-zero vector")
+    harmonics = []
+    for i, h in enumerate(raw.get("harmonics", [])):
+        key = f"nongeometric.harmonics[{i}]"
+        if not isinstance(h, dict) or set(h) != {"joint", "orders"}:
+            raise RobotFileError(source, key, "expected { joint = J, orders = [1, 2] }")
+        j = revolute(key, _joint_index(source, f"{key}.joint", h["joint"], n_joints))
+        orders = h["orders"]
+        if not isinstance(orders, list) or any(isinstance(k, bool) or not isinstance(k, int) or k < 0
+                                               for k in orders) or len(set(orders)) != len(orders):
+            raise RobotFileError(source, f"{key}.orders", f"expected distinct integer orders >= 0, got {orders!r}")
+        harmonics += [(j, k) for k in orders if (j, k) not in harmonics]
+    base = NonGeometricModel.for_chain(chain, masses=masses, payload=payload, gravity_direction=direction)
+    if "gravity" in raw:
+        g = raw["gravity"]
+        if not isinstance(g, list) or len(set(map(str, g))) != len(g):
+            raise RobotFileError(source, "nongeometric.gravity", f"expected a list of distinct joints, got {g!r}")
+        gravity = [revolute("nongeometric.gravity", _joint_index(source, "nongeometric.gravity", j, n_joints))
+                   for j in g]
+    else:
+        limits = [e.limits for e in sorted((e for e in chain if e.joint is not None), key=lambda e: e.joint)]
+        gravity = default_gravity_joints(base, limits)
+    names = NonGeometricModel.for_chain(chain, gravity_joints=sorted(gravity), harmonics=harmonics).term_names
+    values, bounds = {}, {}
+    for key, target in (("values", values), ("bounds", bounds)):
+        table = raw.get(key, {})
+        if not isinstance(table, dict):
+            raise RobotFileError(source, f"nongeometric.{key}", "expected a table name = value")
+        for name, v in table.items():
+            if name not in names:
+                raise RobotFileError(source, f"nongeometric.{key}.{name}",
+                                     f"not a term of this model; its terms: {', '.join(names) or 'none'}")
+            target[name] = (_number(source, f"nongeometric.{key}.{name}", v) if key == "values" else
+                            _interval(source, f"nongeometric.{key}.{name}", v, strict=False))
+    return NonGeometricModel.for_chain(chain, gravity_joints=sorted(gravity), harmonics=harmonics,
+                                       masses=masses, payload=payload, gravity_direction=direction,
+                                       values=values, bounds=bounds)
+
+
+def nongeometric_to_dict(ng):
+    """The ``[nongeometric]`` table of a NonGeometricModel (every key explicit)."""
+    out = {"gravity": [int(j) for j in ng.gravity_joints]}
+    harmonics = {}
+    for j, k in ng.harmonics:
+        harmonics.setdefault(j, []).append(int(k))
+    out["harmonics"] = [{"joint": int(j), "orders": k} for j, k in harmonics.items()]
+    if ng.masses:
+        out["masses"] = [{"link": int(m.link), "mass": float(m.mass), "com": [float(v) for v in m.com]}
+                         for m in ng.masses]
+    if ng.payload is not None:
+        out["payload"] = {"mass": float(ng.payload.mass), "com": [float(v) for v in ng.payload.com]}
+    out["gravity_direction"] = [float(v) for v in ng.gravity_direction]
+    out["values"] = {n: float(v) for n, v in zip(ng.term_names, ng.nominal)}
+    if ng.bounds:
+        out["bounds"] = {n: [float(v) for v in b] for n, b in ng.bounds.items()}
+    return out
 
 
 def robot_to_dict(robot):
@@ -239,6 +357,8 @@ def robot_to_dict(robot):
         document["workcell"] = {"min": [float(v) for v in robot.workcell[0]],
                                 "max": [float(v) for v in robot.workcell[1]]}
     document["chain"] = chain
+    if robot.nongeometric is not None:
+        document["nongeometric"] = nongeometric_to_dict(robot.nongeometric)
     return document
 
 
@@ -262,11 +382,13 @@ def dump_robot_toml(robot):
     document = robot_to_dict(robot)
     lines = []
     for key, value in document.items():
-        if key == "chain":
+        if key in ("chain", "nongeometric"):
             continue
         if key == "tool_points":
             lines += ["tool_points = ["] + [f"  {_inline_toml(p)}," for p in value] + ["]"]
         else:
             lines.append(f"{key} = {_inline_toml(value)}")
     lines += ["", "chain = ["] + [f"  {_inline_toml(item)}," for item in document["chain"]] + ["]"]
+    if "nongeometric" in document:
+        lines += ["", "[nongeometric]"] + [f"{k} = {_inline_toml(v)}" for k, v in document["nongeometric"].items()]
     return "\n".join(lines) + "\n"

@@ -48,11 +48,16 @@ class Unknowns:
         Stations whose pose is estimated (empty when the base is known).
     point_indices : tuple of int
         1-based tool points estimated (empty when the tool is known).
+    removed : tuple of (str, str)
+        Non-geometric terms held at nominal because they duplicate other unknowns
+        (name, the combination they equal), found by
+        :func:`model.identifiability.duplicated_terms`.
     """
 
     parameter_names: tuple
     station_ids: tuple
     point_indices: tuple
+    removed: tuple = ()
 
     @classmethod
     def build(cls, robot, known=None, fix=(), station_ids=("S1",)):
@@ -65,7 +70,15 @@ class Unknowns:
         names = tuple(n for n in robot.parameter_names if n not in fix)
         stations = () if "base" in known else tuple(station_ids)
         points = () if "tool" in known else tuple(range(1, robot.n_points + 1))
-        return cls(names, stations, points)
+        unknowns = cls(names, stations, points)
+        if set(names) & set(robot.nongeometric_parameter_names):
+            from .identifiability import duplicated_terms
+
+            removed = duplicated_terms(robot, unknowns)
+            if removed:
+                unknowns = cls(tuple(n for n in names if n not in removed), stations, points,
+                               tuple(removed.items()))
+        return unknowns
 
     @property
     def names(self):
