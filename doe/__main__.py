@@ -69,7 +69,10 @@ def get_argument_parser():
     n.add_argument("--sigma", type=float, default=None, metavar="MM", help="isotropic noise std in mm (default 0.01)")
     n.add_argument("--tracker-noise", default=None, metavar="A,B,C",
                    help="radial std A mm, transverse std B mm + C um per m of distance")
-    s.add_argument("--deviation-std", default=None, metavar="MM,DEG", help="std of the simulated deviations")
+    s.add_argument("--deviation-std", default=None, metavar="MM,DEG[,NG]", help="std of the simulated deviations")
+    s.add_argument("--nongeometric-std", default=None, metavar="DEG",
+                   help="spread of the drawn non-geometric terms: harmonic amplitude and largest gravity "
+                        "deflection std (deg, default 0.01)")
     s.add_argument("--stations", type=int, default=1, metavar="N", help="number of tracker stations (default 1)")
     s.add_argument("--missing", type=float, default=0.0, metavar="FRACTION", help="fraction of points not visible")
     s.add_argument("--truth", default=None, metavar="truth.json", help="write the true values here")

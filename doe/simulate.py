@@ -15,6 +15,11 @@ Decisions where SPEC is silent:
   deviation with std ``deviation_std[0]`` mm (lengths) or ``deviation_std[1]``
   deg (angles), default 0.5 mm and 0.05 deg, redrawn until it lies inside the
   parameter's bounds; parameters held by ``fix`` are exactly nominal.
+- Non-geometric coefficients (robot files with a ``[nongeometric]`` table):
+  normal with std ``nongeometric_std`` deg (default 0.01 deg, or the third
+  entry of ``deviation_std``) for each harmonic amplitude; a compliance
+  ``cJ`` gets the std that makes joint J's deflection at its largest gravity
+  torque in the joint limits that many deg.
 - Tool points: each coordinate of each reference point is perturbed with the
   length std; with the tool ``known`` they are exactly nominal.
 - Stations: the tracker stands 2.5 to 5 m from the robot base (uniform
@@ -49,6 +54,8 @@ __all__ = ["Truth", "simulate", "execution_order", "random_station_pose",
 
 #: default std of the simulated deviations: (lengths [mm], angles [deg]).
 DEFAULT_DEVIATION_STD = (0.5, 0.05)
+#: default spread of the non-geometric terms [deg]: harmonic amplitudes, largest gravity deflections.
+DEFAULT_NONGEOMETRIC_STD = 0.01
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,14 +157,37 @@ def random_station_pose(rng, distance=(2500.0, 5000.0), height=(0.0, 1500.0)):
     return R, -R @ c
 
 
-def _draw_deviations(robot, rng, deviation_std, fix, max_draws=1000):
-    length_std, angle_std = deviation_std
+def nongeometric_stds(robot, spread_deg, n_configs=200, seed=0):
+    """Std of each non-geometric coefficient for a spread of ``spread_deg`` [deg].
+
+    Harmonics: ``spread_deg``; compliance ``cJ``: ``spread_deg`` over the largest
+    |tau_J| [kN·m] at ``n_configs`` configurations drawn in the joint limits
+    (own generator: the campaign's random stream is not touched).
+
+    Returns dict name -> std [deg per kN·m or deg].
+    """
+    ng = robot.nongeometric
+    if ng is None:
+        return {}
+    lim = robot.joint_limits
+    q = np.random.default_rng(seed).uniform(lim[:, 0], lim[:, 1], size=(n_configs, robot.n_joints))
+    top = np.abs(ng.basis(q)).max(axis=0)
+    out = {}
+    for name, unit, t in zip(ng.term_names, ng.term_units, top):
+        out[name] = spread_deg / t if unit != "deg" and t > 0 else (0.0 if unit != "deg" else spread_deg)
+    return out
+
+
+def _draw_deviations(robot, rng, deviation_std, fix, nongeometric_std=DEFAULT_NONGEOMETRIC_STD,
+                     max_draws=1000):
+    length_std, angle_std = deviation_std[:2]
     bounds = robot.parameter_bounds
     dev = np.zeros(len(robot.parameter_names))
+    term_std = nongeometric_stds(robot, nongeometric_std)
     for k, (name, unit) in enumerate(zip(robot.parameter_names, robot.parameter_units)):
         if name in fix:
             continue
-        std = length_std if unit == "mm" else angle_std
+        std = term_std[name] if name in term_std else length_std if unit == "mm" else angle_std
         lo, hi = bounds.get(name, (-np.inf, np.inf))
         for _ in range(max_draws):
             v = rng.normal(0.0, std)
@@ -189,7 +219,7 @@ def _drop_rows(config, n_rows, missing, rng):
 
 def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
              deviation_std=DEFAULT_DEVIATION_STD, stations=1, missing=0.0, known=None, fix=(),
-             deviations=None, tool_points=None, station_poses=None):
+             deviations=None, tool_points=None, station_poses=None, nongeometric_std=None):
     r"""One synthetic measurement campaign of a plan.
 
     .. math::
@@ -207,9 +237,12 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
         Isotropic noise std per coordinate (ignored with ``tracker_noise``).
     tracker_noise : (A [mm], B [mm], C [um per m]) or None
         Tracker error model, the covariance of :func:`identify.noise.tracker_covariance`.
-    deviation_std : (float [mm], float [deg])
+    deviation_std : (float [mm], float [deg]) or (float [mm], float [deg], float [deg])
         Std of the random deviations of lengths and angles (and of the tool
-        point coordinates, with the length std).
+        point coordinates, with the length std); a third entry is ``nongeometric_std``.
+    nongeometric_std : float, [deg], optional
+        Spread of the non-geometric terms (see :func:`nongeometric_stds`); default
+        the third entry of ``deviation_std``, else :data:`DEFAULT_NONGEOMETRIC_STD`.
     stations : int
         Number of tracker placements.
     missing : float in [0, 1)
@@ -256,12 +289,16 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
         if len(tracker_noise) != 3 or any(v < 0 for v in tracker_noise):
             raise UserError(f"--tracker-noise {tracker_noise}: expected A,B,C >= 0 (mm, mm, um per m)")
     deviation_std = tuple(float(v) for v in deviation_std)
-    if len(deviation_std) != 2 or any(v < 0 for v in deviation_std):
-        raise UserError(f"--deviation-std {deviation_std}: expected MM,DEG >= 0")
+    if len(deviation_std) not in (2, 3) or any(v < 0 for v in deviation_std):
+        raise UserError(f"--deviation-std {deviation_std}: expected MM,DEG[,NONGEOMETRIC_DEG] >= 0")
+    if nongeometric_std is None:
+        nongeometric_std = deviation_std[2] if len(deviation_std) == 3 else DEFAULT_NONGEOMETRIC_STD
+    if not nongeometric_std >= 0:
+        raise UserError(f"--nongeometric-std {nongeometric_std}: expected a std >= 0 in deg")
 
     # True geometry.
     if deviations is None:
-        dev = _draw_deviations(robot, rng, deviation_std, set(fix))
+        dev = _draw_deviations(robot, rng, deviation_std, set(fix), nongeometric_std)
     else:
         dev = robot.deviation_vector(deviations)
     if tool_points is not None:
@@ -317,7 +354,8 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
     truth = Truth(robot=robot, deviations=dev, tool_points=u,
                   station_poses=dict(zip(station_ids, poses)), sigma=sigma_out,
                   tracker_noise=tracker_noise, noise=noise[keep], known=known, fix=fix,
-                  info={"deviation_std": list(deviation_std), "stations": stations,
+                  info={"deviation_std": list(deviation_std[:2]), "stations": stations,
+                        **({"nongeometric_std": float(nongeometric_std)} if robot.nongeometric else {}),
                         "missing": float(missing), "rows_dropped": int(np.sum(~keep))})
     return measurements, truth
 

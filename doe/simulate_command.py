@@ -42,17 +42,27 @@ def run(args):
         raise UserError(f"--sigma {args.sigma}: expected a std >= 0 in mm")
     deviation_std = DEFAULT_DEVIATION_STD
     if args.deviation_std is not None:
-        deviation_std = parse_number_list(args.deviation_std, 2, "--deviation-std",
-                                          "MM,DEG >= 0 (std of length and angle deviations)")
+        count = 3 if args.deviation_std.count(",") == 2 else 2
+        deviation_std = parse_number_list(args.deviation_std, count, "--deviation-std",
+                                          "MM,DEG[,NONGEOMETRIC_DEG] >= 0 (std of length and angle "
+                                          "deviations, spread of the non-geometric terms)")
+    nongeometric_std = None
+    if args.nongeometric_std is not None:
+        if len(deviation_std) == 3:
+            raise UserError("--nongeometric-std and a third --deviation-std entry both set the spread of the "
+                            "non-geometric terms; give one")
+        nongeometric_std = parse_number_list(args.nongeometric_std, 1, "--nongeometric-std",
+                                             "DEG >= 0 (harmonic amplitude, largest gravity deflection)")[0]
     rng = np.random.default_rng(args.seed)
     measurements, truth = simulate(robot, plan, rng=rng, sigma=sigma, tracker_noise=tracker,
                                    deviation_std=deviation_std, stations=args.stations,
-                                   missing=args.missing)
+                                   missing=args.missing, nongeometric_std=nongeometric_std)
     noise = (f"sigma {sigma} mm" if tracker is None else
              f"tracker noise radial {tracker[0]} mm, transverse {tracker[1]} mm + {tracker[2]} um/m")
     comment = (f"simulated by python -m doe simulate {args.plan} --robot {args.robot} --seed {args.seed}\n"
                f"{noise}; deviation std {deviation_std[0]} mm, {deviation_std[1]} deg; "
-               f"{args.stations} station(s); {truth.info['rows_dropped']} point(s) missing")
+               + (f"non-geometric spread {truth.info['nongeometric_std']} deg; " if robot.nongeometric else "")
+               + f"{args.stations} station(s); {truth.info['rows_dropped']} point(s) missing")
     csv_text = measurements_to_csv(measurements, comment=comment)
     truth_text = None
     if args.truth:

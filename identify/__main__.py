@@ -34,6 +34,9 @@ def get_compensate_parser():
     p.add_argument("--result", required=True, metavar="result.json")
     p.add_argument("-o", "--output", default=None, metavar="out.csv", help="CSV to write (default stdout)")
     p.add_argument("--position-only", action="store_true", help="match the TCP alone, smallest joint change")
+    p.add_argument("--payload", default=None, metavar="KG[,X,Y,Z]",
+                   help="production payload (kg, centre of mass in F, mm) for the gravity compliance; "
+                        "needs link masses in the robot file")
     return p
 
 

@@ -38,6 +38,30 @@ def read_result(path):
     return model
 
 
+def with_payload(model, text):
+    """The calibrated model with the production payload ``KG[,X,Y,Z]`` (kg; mm in F) for its compliance."""
+    import dataclasses
+
+    from model.errors import UserError
+
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (1, 4) or not all(np.isfinite(values)) or values[0] < 0:
+        raise UserError(f"--payload {text!r}: expected KG[,X,Y,Z]: a mass >= 0 kg and its centre of mass "
+                        "in the flange frame (mm)")
+    ng = model.nominal.nongeometric
+    if ng is None or not ng.gravity_joints:
+        raise UserError("--payload: the identified model has no gravity compliance; a payload changes nothing")
+    if ng.lumped:
+        raise UserError("--payload: the robot file has no link masses, so its compliance coefficients are lumped "
+                        "and hold only for the calibration payload; add masses = [...] to the robot file's "
+                        "[nongeometric] table to compensate another payload")
+    com = values[1:] if len(values) == 4 else (0.0, 0.0, 0.0)
+    return dataclasses.replace(model, nominal=model.nominal.replace(nongeometric=ng.with_payload(values[0], com)))
+
+
 def read_targets(path, robot):
     """Header, rows (list of cells), their 1-based lines, and q (K, n_joints) [deg or mm]."""
     from model.joint_table import read_joint_table
@@ -52,6 +76,8 @@ def run(args):
 
     check_outputs([("-o", args.output)], [("targets file", args.targets), ("result file", args.result)])
     model = read_result(args.result)
+    if getattr(args, "payload", None) is not None:
+        model = with_payload(model, args.payload)
     robot = model.nominal
     header, body, lines, q = read_targets(args.targets, robot)
     radians = radians_message(q, robot, str(args.targets))

@@ -138,7 +138,8 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
     ci95 = np.stack([x - unc.half_width, x + unc.half_width], axis=1)
     at_bound = {names[k] for k in np.flatnonzero(active)}
 
-    messages = []
+    messages = [f"{name} removed from the model (held at nominal): it {combo}"
+                for name, combo in unknowns.removed]
     if not report.converged:
         messages.append(f"the {method} iteration did not converge in {report.iterations} iterations "
                         f"(weighted sum of squares {cost:.6g}); the estimates may be inaccurate")

@@ -168,8 +168,8 @@ def duplicated_terms(robot, unknowns, n_configs=60, seed=0):
     Returns
     -------
     dict name -> str
-        The removed terms, each with the combination it equals (``+1.00*dq2``)
-        or ``"moves no measurement"``.
+        The removed terms, each with the reason: ``"duplicates +1.00*dq2"`` (the
+        combination of unit-scaled columns it equals) or ``"moves no measurement"``.
     """
     key = ("duplicated", unknowns.names, n_configs, seed)
     cache = robot._cache
@@ -193,7 +193,7 @@ def duplicated_terms(robot, unknowns, n_configs=60, seed=0):
         basis = list(kept)
         coef, *_ = np.linalg.lstsq(Hs[:, basis], Hs[:, i], rcond=None)
         big = np.argsort(-np.abs(coef))
-        removed[names[i]] = " ".join(f"{coef[k]:+.2f}*{names[basis[k]]}" for k in big[:4]
-                                     if abs(coef[k]) > 0.05)
+        removed[names[i]] = "duplicates " + " ".join(f"{coef[k]:+.2f}*{names[basis[k]]}" for k in big[:4]
+                                                     if abs(coef[k]) > 0.05)
     cache[key] = tuple(removed.items())
     return removed

@@ -29,7 +29,7 @@ import numpy as np
 
 from .kinematics import DEG, chain_frames
 
-__all__ = ["NonGeometricModel", "Mass", "G0", "default_gravity_joints"]
+__all__ = ["NonGeometricModel", "Mass", "G0", "default_gravity_joints", "robot_default_gravity_joints", "with_terms"]
 
 #: standard gravity [m/s^2]
 G0 = 9.80665
@@ -299,3 +299,39 @@ def default_gravity_joints(model_without_terms, limits, n_configs=60, seed=0):
     top = tau.max() if tau.size else 0.0
     revolute = [model_without_terms.kinds[e] == "R" for e in model_without_terms.joint_elements]
     return tuple(j + 1 for j in range(tau.size) if revolute[j] and top > 0 and tau[j] > ZERO_TORQUE_RTOL * top)
+
+
+def with_terms(robot, gravity_joints=(), harmonics=(), values=None):
+    """``robot`` with exactly these non-geometric terms (none: the geometric robot).
+
+    Masses, payload and gravity direction (and the reference geometry) come from
+    the robot's own ``[nongeometric]`` table when it has one; otherwise the
+    lumped unit mass and gravity along -z. ``values``: nominal coefficients by
+    name (default those of the robot's table where it has the term, else 0).
+
+    Parameters
+    ----------
+    gravity_joints : sequence of int
+    harmonics : sequence of (joint, order)
+    """
+    old = robot.nongeometric
+    if not gravity_joints and not harmonics:
+        return robot.replace(nongeometric=None)
+    if old is None:
+        base = NonGeometricModel.for_chain(robot.chain)
+    else:
+        base = old
+    keep = dict(old.values) if old is not None else {}
+    keep.update(values or {})
+    model = replace(base, gravity_joints=tuple(int(j) for j in gravity_joints),
+                    harmonics=tuple((int(j), int(k)) for j, k in harmonics), values={}, bounds={})
+    names = set(model.term_names)
+    model = replace(model, values={n: v for n, v in keep.items() if n in names},
+                    bounds={n: b for n, b in (old.bounds if old is not None else {}).items() if n in names})
+    return robot.replace(nongeometric=model)
+
+
+def robot_default_gravity_joints(robot):
+    """The default gravity joints of ``robot`` (its masses, else the lumped wrist mass)."""
+    base = robot.nongeometric if robot.nongeometric is not None else NonGeometricModel.for_chain(robot.chain)
+    return default_gravity_joints(base, robot.joint_limits)

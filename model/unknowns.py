@@ -50,7 +50,7 @@ class Unknowns:
         1-based tool points estimated (empty when the tool is known).
     removed : tuple of (str, str)
         Non-geometric terms held at nominal because they duplicate other unknowns
-        (name, the combination they equal), found by
+        (name, reason: ``"duplicates +1.00*dq2"``), found by
         :func:`model.identifiability.duplicated_terms`.
     """
 

@@ -158,7 +158,7 @@ def test_duplicates_found_by_rank_not_by_rule():
     # A constant (cos of order 0) duplicates the joint offset dq2; sin of order 0 is zero; joint 6
     # has no offset parameter, its constant term is a rotation of the tool points.
     assert set(removed) == {"hs2_0", "hc2_0", "hs6_0", "hc6_0"}
-    assert removed["hc2_0"] == "+1.00*dq2"
+    assert removed["hc2_0"] == "duplicates +1.00*dq2"
     assert removed["hs2_0"] == "moves no measurement"
     assert {"hs2_1", "hc2_1", "hs6_1", "hc6_1"} <= set(unknowns.parameter_names)
 
