@@ -97,3 +97,23 @@ def test_several_test_poses_average_the_squares():
     # And the design does at least as well as each single-pose optimum allows for the mean.
     best_each = [(1 + abs(np.sin(np.radians(a)))) / 2 for a in (20.0, 120.0)]
     assert result.rho0 ** 2 >= np.mean(best_each) * (1 - 1e-6)
+
+
+def test_several_test_poses_reach_their_closed_form_optimum():
+    # Derivation (checked here, not in the paper): for planar2r with base and tool known,
+    # M = N [[1, c], [c, 1]] with c the plan's mean cos q2, and test pose k has
+    # J0k^T J0k = [[1, a_k], [a_k, 1]], a_k = cos q20_k.  The mean of the traces is
+    # f(c) = 2 (1 - a c) / (N (1 - c^2)), a = mean_k a_k, minimised at c* = (1 - s) / a,
+    # s = sqrt(1 - a^2), where N f = 1 + s.  So rho0_min = sigma sqrt((1 + s) / N); for one
+    # test pose s = |sin q20| and this is eq. 41.  Every c in [-1, 1] is a mix of two
+    # candidates, so the relaxed bound equals it too.  Catches a test-pose criterion scaled by
+    # 1/n0 instead of 1/sqrt(n0) (the bound would come out 1/sqrt(2) too small here).
+    q20 = np.radians([20.0, 120.0])
+    a = np.mean(np.cos(q20))
+    expected = SIGMA * np.sqrt((1 + np.sqrt(1 - a * a)) / N)
+    result = doe.design("planar2r", test_poses=[[-45.0, 20.0], [10.0, 120.0]], measurements=N,
+                        sigma=SIGMA, candidates=1000, seed=3)
+    assert result.bound == pytest.approx(expected, rel=1e-3)
+    assert result.rho0 == pytest.approx(expected, rel=1e-3)
+    mean_cos = np.sum(result.plan.repeats * np.cos(np.radians(result.plan.q[:, 1]))) / N
+    assert mean_cos == pytest.approx((1 - np.sqrt(1 - a * a)) / a, abs=2e-3)

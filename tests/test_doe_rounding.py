@@ -20,18 +20,52 @@ def test_efficient_rounding_known_example():
     assert efficient_rounding(np.array([1 / 2, 1 / 3, 1 / 6]), 12).tolist() == [6, 4, 2]
 
 
+def _is_adams_apportionment(n, w):
+    """Adams' divisor method (= efficient rounding, Pukelsheim & Rieder 1992):
+    n_i = ceil(lambda w_i) for one lambda, i.e. max_i (n_i - 1) / w_i <= min_j n_j / w_j."""
+    s = w > 0
+    return np.max((n[s] - 1) / w[s]) <= np.min(n[s] / w[s]) * (1 + 1e-12)
+
+
+def _best_efficiency_bound(w, N):
+    """max over every n >= 1 on the support with sum N of min_i n_i / (N w_i), by enumeration."""
+    ws = w[w > 0]
+    best = 0.0
+    for cut in itertools.combinations(range(1, N), ws.size - 1):
+        n = np.diff((0, *cut, N))
+        best = max(best, float(np.min(n / (N * ws))))
+    return best
+
+
 @pytest.mark.parametrize("seed", range(5))
-def test_efficient_rounding_sums_and_stays_close(seed):
+def test_efficient_rounding_is_adams_apportionment(seed):
+    # Characterisations independent of the algorithm: the result is Adams' apportionment and it
+    # attains the largest efficiency bound min_i n_i / (N w_i) of all apportionments (the
+    # theorem's optimality), checked by enumeration.  Catches adding a measurement where n/w is
+    # largest instead of smallest (argmin -> argmax), or removing at the wrong end.
     rng = np.random.default_rng(seed)
-    w = np.zeros(30)
-    support = rng.choice(30, 7, replace=False)
-    w[support] = rng.dirichlet(np.ones(7))
-    for N in (7, 10, 18, 55):
+    w = np.zeros(12)
+    support = rng.choice(12, 4, replace=False)
+    w[support] = rng.dirichlet(np.ones(4))
+    for N in range(4, 26):
         n = efficient_rounding(w, N)
         assert n.sum() == N
         assert np.all(n[w == 0] == 0) and np.all(n[support] >= 1)
-        # Efficient rounding is within the support size of N w (loss bounded by s / N).
-        assert np.max(np.abs(n - N * w)) <= support.size
+        assert _is_adams_apportionment(n, w), (N, n, w)
+        assert np.min(n[support] / (N * w[support])) == pytest.approx(_best_efficiency_bound(w, N), rel=1e-12)
+
+
+def test_efficient_rounding_adjustment_loops_on_random_inputs():
+    # 2,000 random (w, N) with supports up to 20 enter both adjustment loops; every result must
+    # be Adams' apportionment (the mutation argmin -> argmax broke 226 of these).
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        s = int(rng.integers(2, 21))
+        w = rng.dirichlet(np.full(s, 0.5))
+        N = int(rng.integers(s, 6 * s))
+        n = efficient_rounding(w, N)
+        assert n.sum() == N and np.all(n >= 1)
+        assert _is_adams_apportionment(n, w), (N, n, w)
 
 
 def test_rounding_below_support_size_takes_the_heaviest():
