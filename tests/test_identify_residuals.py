@@ -70,10 +70,24 @@ def test_held_out_measurements_show_how_the_calibration_generalises(kr270):
     m_out = take(~fit_rows, np.arange(30, 60))
     result = identify(kr270, m_fit)
     v = validation_residuals(result, m_out)
-    # Held-out residuals: noise plus the prediction error of the calibration, a little above sigma.
-    assert 0.05 < v.overall.coordinate_rms < 0.05 * 1.4
-    assert v.overall.coordinate_rms > result.residuals["after"].overall.coordinate_rms
     assert v.overall.n_points == m_out.n_rows
+    # Held-out residuals are noise plus the calibration's prediction error.  Linearised at the
+    # estimate, e_out = eps_out - H_out (H_fit^T H_fit)^-1 H_fit^T eps_fit, so with the true
+    # sigma its covariance is S = sigma^2 (I + H_out (H_fit^T H_fit)^-1 H_out^T) and
+    # e_out^T S^-1 e_out ~ chi2(270).  Two-sided at 1e-3 (quantiles 5e-4 / 1 - 5e-4): a correct
+    # implementation fails with probability 1e-3.  Catches held-out residuals computed with the
+    # nominal robot or nominal tool points, another station pose, or sigma-scaled statistics.
+    from scipy.stats import chi2
+    from identify.problem import IdentificationProblem
+
+    _, H = IdentificationProblem(kr270, m_all, result.unknowns).linearize(result.state)
+    H = H.reshape(m_all.n_rows, 3, -1)
+    H_fit, H_out = H[fit_rows].reshape(-1, H.shape[-1]), H[~fit_rows].reshape(-1, H.shape[-1])
+    S = 0.05 ** 2 * (np.eye(H_out.shape[0]) + H_out @ np.linalg.solve(H_fit.T @ H_fit, H_out.T))
+    e_out = v.residuals.reshape(-1)
+    statistic = float(e_out @ np.linalg.solve(S, e_out))
+    n = e_out.size
+    assert chi2.ppf(5e-4, n) < statistic < chi2.ppf(1 - 5e-4, n), (statistic, n)
 
 
 def test_held_out_data_from_an_unknown_station_is_an_error(kr270):
