@@ -1,17 +1,23 @@
 """Is the reported uncertainty honest? Normalised errors over many simulated campaigns.
 
-z = (estimate - truth) / std for every unknown. With the a-posteriori scale the
-z follow Student's t on ~237 dof (variance 1.008): their mean must be near 0,
-their spread near 1 and the pooled mean of z^2 near 1. The tolerances leave a
-correct estimator a small chance to fail (std of a 200-sample std ~0.05).
+For every unknown z = (estimate - truth) / std.  30 configurations x 3 points give
+dof = 90 * 3 - 33 = 237 residual degrees of freedom; with the a-posteriori scale each z is
+Student's t(237) (variance 237/235), and the Mahalanobis distance of the whole error vector
+with the reported covariance, divided by the number of unknowns k, is F(k, 237) (linearised
+model, Gaussian noise).  Thresholds come from these laws for S = 200 seeds (see
+``_assert_honest``); each test function checks 68 quantities with a family-wise false-failure
+rate of 1e-3 (Bonferroni: two-sided 1.47e-5 each).
 """
 
 import numpy as np
 import pytest
+from scipy import stats
 
 import model
 from identify import identify
 from test_identify_support import simulate_measurements
+
+FAMILY_ALPHA = 1e-3
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +26,7 @@ def kr270():
 
 
 def _campaigns(robot, seeds, **kwargs):
-    Z, E, chi2, names = [], [], [], None
+    Z, E, chi2, D, names = [], [], [], [], None
     for seed in seeds:
         rng = np.random.default_rng(seed)
         m, truth = simulate_measurements(robot, rng, n_configs=30, deviation_std=(0.5, 0.03), **kwargs)
@@ -31,41 +37,61 @@ def _campaigns(robot, seeds, **kwargs):
         Z.append(err / result.std)
         E.append(err)
         chi2.append(result.chi2_dof)
+        n_par = len(robot.parameter_names)
+        p = slice(0, n_par)
+        D.append((err @ np.linalg.solve(result.covariance, err),
+                  err[p] @ np.linalg.solve(result.covariance[p, p], err[p])))
         names = result.names
-    return np.array(Z), np.array(E), np.array(chi2), names
+        dof = result.dof
+    return np.array(Z), np.array(E), np.array(chi2), np.array(D), names, dof
+
+
+def _assert_honest(Z, D, n_par, dof):
+    """Family-wise (1e-3 over 2 k + 2 checks) tests that z ~ t(dof) per unknown and that the
+    Mahalanobis distances follow F(k, dof) (all unknowns) and F(n_par, dof) (robot parameters).
+
+    Catches: a covariance not scaled by the residual variance or scaled with the wrong degrees
+    of freedom by 10 % or more (pooled F means), dropped correlations (Mahalanobis), a biased
+    unknown (mean z off by 0.31, i.e. 0.31 std), one unknown's std off by 25 %.
+    """
+    S, k = Z.shape
+    n_checks = 2 * k + 2
+    z_crit = stats.norm.ppf(1 - FAMILY_ALPHA / (2 * n_checks))
+    var_t = dof / (dof - 2)
+    mean, var = Z.mean(axis=0), Z.var(axis=0, ddof=1)
+    lo, hi = stats.chi2.ppf([FAMILY_ALPHA / (2 * n_checks), 1 - FAMILY_ALPHA / (2 * n_checks)], S - 1)
+    report = {"max |mean z|": round(float(np.abs(mean).max()), 3),
+              "std z range": (round(float(np.sqrt(var.min())), 3), round(float(np.sqrt(var.max())), 3))}
+    assert np.all(np.abs(mean) < z_crit * np.sqrt(var_t / S)), report
+    assert np.all((var > var_t * lo / (S - 1)) & (var < var_t * hi / (S - 1))), report
+    for d, m in ((D[:, 0], k), (D[:, 1], n_par)):
+        f_mean, f_var = stats.f.stats(m, dof, moments="mv")
+        assert abs(np.mean(d / m) - f_mean) < z_crit * np.sqrt(f_var / S), (m, np.mean(d / m), f_mean)
 
 
 def test_normalised_errors_over_200_seeds_are_standard(kr270):
     """kr270, 30 random feasible configurations, 3 points, sigma 0.05 mm, a station 2.5-5 m away, rotated."""
-    Z, _, _, names = _campaigns(kr270, range(1000, 1200), sigma=0.05)
-    mean = Z.mean(axis=0)
-    spread = Z.std(axis=0, ddof=1)
-    report = {n: (round(a, 3), round(b, 3)) for n, a, b in zip(names, mean, spread)}
-    n_par = kr270.parameter_names.__len__()
-    pooled_parameters = float(np.mean(Z[:, :n_par] ** 2))
-    pooled_all = float(np.mean(Z ** 2))
-    print(f"\nrobot parameters: max |mean z| {np.abs(mean[:n_par]).max():.3f}, std(z) in "
-          f"[{spread[:n_par].min():.3f}, {spread[:n_par].max():.3f}], pooled mean z^2 {pooled_parameters:.3f}; "
-          f"all {len(names)} unknowns: pooled mean z^2 {pooled_all:.3f}")
-    assert np.all(np.abs(mean) < 0.25), report
-    assert np.all((spread > 0.83) & (spread < 1.17)), report
-    assert 0.9 < pooled_parameters < 1.1
-    assert 0.9 < pooled_all < 1.1
+    Z, _, _, D, names, dof = _campaigns(kr270, range(1000, 1200), sigma=0.05)
+    n_par = len(kr270.parameter_names)
+    print(f"\nmax |mean z| {np.abs(Z.mean(axis=0)).max():.3f}, std(z) in [{Z.std(axis=0, ddof=1).min():.3f}, "
+          f"{Z.std(axis=0, ddof=1).max():.3f}], Mahalanobis / k: all {np.mean(D[:, 0]) / len(names):.3f}, "
+          f"parameters {np.mean(D[:, 1]) / n_par:.3f} (F mean {dof / (dof - 2):.4f})")
+    _assert_honest(Z, D, n_par, dof)
 
 
 def test_tracker_noise_weights_are_honest_and_pay_off(kr270):
     """Radial std 0.15 mm, transverse 0.01 mm + 5 um/m: weighted fits are honest, and better than unweighted."""
     noise = (0.15, 0.01, 5.0)
     seeds = range(2000, 2200)
-    Z, E_weighted, chi2, names = _campaigns(kr270, seeds, tracker_noise=noise)
+    Z, E_weighted, chi2, D, names, dof = _campaigns(kr270, seeds, tracker_noise=noise)
     n_par = len(kr270.parameter_names)
-    mean, spread = Z.mean(axis=0), Z.std(axis=0, ddof=1)
-    print(f"\nweighted: max |mean z| {np.abs(mean).max():.3f}, std(z) in [{spread.min():.3f}, {spread.max():.3f}], "
-          f"pooled mean z^2 {np.mean(Z ** 2):.3f}, mean chi2/dof {chi2.mean():.3f}")
-    assert np.all(np.abs(mean) < 0.25)
-    assert np.all((spread > 0.83) & (spread < 1.17))
-    assert 0.9 < float(np.mean(Z[:, :n_par] ** 2)) < 1.1
-    assert abs(chi2.mean() - 1.0) < 0.04          # the stated noise model fits: chi2/dof ~ 1
+    print(f"\nweighted: max |mean z| {np.abs(Z.mean(axis=0)).max():.3f}, Mahalanobis / k "
+          f"{np.mean(D[:, 0]) / len(names):.3f}, mean chi2/dof {chi2.mean():.3f}")
+    _assert_honest(Z, D, n_par, dof)
+    # The stated noise model fits: chi2/dof ~ chi2(dof) / dof, mean 1, std sqrt(2 / dof) per
+    # seed; the mean of 200 within 3.29 std (false failure 1e-3).  Catches weights from the
+    # wrong covariance (transverse and radial swapped gives chi2/dof far from 1).
+    assert abs(chi2.mean() - 1.0) < 3.29 * np.sqrt(2 / dof / len(seeds))
     # Same data, isotropic weights: larger errors of the robot parameters.
     E_iso = []
     for seed in list(seeds)[:40]:

@@ -50,39 +50,81 @@ def test_simulated_csv_reads_back_and_noise_free_loop_is_exact(tmp_path):
     np.testing.assert_allclose(tcp_true, tcp_target, atol=1e-6)
 
 
-def test_monte_carlo_matches_eq40_on_planar2r():
+Z_FAMILY = 3.29       # two-sided normal quantile at 1e-3: the false-failure rate of each check
+
+
+def _rms_standard_error(res):
+    """Delta-method standard error [mm] of the Monte-Carlo RMS, from the trials' own spread."""
+    e2 = np.mean(res.errors ** 2, axis=1)
+    e2 = e2[np.isfinite(e2)]
+    return float(e2.std(ddof=1) / np.sqrt(e2.size) / (2 * np.sqrt(e2.mean())))
+
+
+def _assert_reports_its_trials(res):
+    # mc_rho0 is the RMS of the trial errors and mc_ci95 the 95 % CLT interval of their mean
+    # square, both recomputed here from SPEC's definitions.  Catches a mean |e| (8 % low) or a
+    # 90 % interval (z 1.645) anywhere between the trials and the report.
+    e2 = np.mean(res.errors ** 2, axis=1)
+    e2 = e2[np.isfinite(e2)]
+    assert res.mc_rho0 == pytest.approx(np.sqrt(e2.mean()), rel=1e-12)
+    half = 1.959964 * e2.std(ddof=1) / np.sqrt(e2.size)
+    assert res.mc_ci95 == pytest.approx((np.sqrt(max(e2.mean() - half, 0.0)), np.sqrt(e2.mean() + half)),
+                                        rel=1e-6)
+
+
+@pytest.fixture(scope="module")
+def planar_monte_carlo():
     robot = model.load_robot("planar2r")
     plan = Plan(np.array([[0.0, -46.0], [0.0, 46.0]]), np.array([1, 1]))
-    res = evaluate(robot, plan, sigma=1.0, trials=2000, seed=3)
+    return evaluate(robot, plan, sigma=1.0, trials=2000, seed=3)
+
+
+def test_monte_carlo_matches_eq40_on_planar2r(planar_monte_carlo):
+    res = planar_monte_carlo
     expected = eq40([-46.0, 46.0], 20.0, 1.0)
     assert res.rho0 == pytest.approx(expected, rel=1e-9)
-    # Relative standard error of the RMS is at most sqrt(1/(2T)) = 1.6%: about 3 sigma.
-    assert res.mc_rho0 == pytest.approx(expected, rel=0.05)
-    assert res.mc_ci95[0] < res.mc_rho0 < res.mc_ci95[1]
+    _assert_reports_its_trials(res)
+    # planar2r is linear in px1, px2: the Monte-Carlo mean square is eq. 40 up to the
+    # compensation's second-order joint error (relative ~sigma / link = 1e-3, allowed 0.5 %).
+    # With T = 2000 the RMS has a standard error near 1.2 %; failure rate 1e-3 at Z_FAMILY.
+    se = _rms_standard_error(res)
+    assert abs(res.mc_rho0 - expected) < Z_FAMILY * se + 0.005 * expected, (res.mc_rho0, expected, se)
     assert res.position_only and res.failures == 0
-    # Uncompensated: TCP error J dpi with dTCP/dpx1, dTCP/dpx2 unit vectors, std 0.5 mm -> 0.5*sqrt(2).
-    assert res.uncompensated_rms == pytest.approx(0.5 * np.sqrt(2), rel=0.06)
+    # Uncompensated: TCP error J dpi with dTCP/dpx1, dTCP/dpx2 unit vectors and independent
+    # deviations of std 0.5 mm: E|e|^2 = 0.25 + 0.25 = 0.5 mm^2.  The mean of T squared 2-D
+    # Gaussian norms has relative std <= sqrt(2 / T) = 3.2 %; 3.29 of them: 10.4 %.
+    u2 = np.nanmean(res.uncompensated ** 2)
+    assert u2 == pytest.approx(0.5, rel=Z_FAMILY * np.sqrt(2 / 2000))
 
 
 def test_monte_carlo_matches_prediction_on_kr270():
     robot = model.load_robot("kr270")
     res = evaluate(robot, KR_PLAN, sigma=0.01, trials=200, seed=1)
-    # Relative standard error of the RMS <= sqrt(1/(2T)) = 5%; 15% tolerance.
-    assert res.mc_rho0 == pytest.approx(res.rho0, rel=0.15)
+    _assert_reports_its_trials(res)
+    # The prediction is first order in the deviations (0.5 mm, 0.03 deg); the linearisation
+    # bias of rho0 is allowed 1 % (measured on this plan, 3,000 trials: -0.3 % +- 0.9 %).  Failure rate 1e-3 at
+    # Z_FAMILY standard errors of the RMS estimated from the trials (about 3.2 % at T = 200).
+    se = _rms_standard_error(res)
+    assert abs(res.mc_rho0 - res.rho0) < Z_FAMILY * se + 0.01 * res.rho0, (res.mc_rho0, res.rho0, se)
     assert not res.position_only
     assert res.uncompensated_rms > 5 * res.mc_rho0
 
 
 def test_rms_confidence_interval_covers_the_true_rms():
+    # Coverage of the 95 % interval over R = 4000 samples of T = 400 anisotropic 3-D errors.
+    # The CLT interval of a skewed mean square undercovers a little at finite T (measured with
+    # 20,000 samples: 0.940 at T = 200, 0.948 at T = 500, 0.946 at T = 1000), allowed 0.01 below.
+    # Binomial std at 0.95 is 0.0034: accepting [0.95 - 0.01 - 3.29 std, 0.95 + 3.29 std] fails a
+    # correct interval with probability < 1e-3, and a 90 % interval (coverage 0.90, std 0.0047)
+    # passes with probability < 1e-6.
     rng = np.random.default_rng(0)
     scales = np.array([1.0, 0.5, 0.2])                # anisotropic 3-D errors, rho^2 = sum scales^2
     rho = np.sqrt(np.sum(scales ** 2))
-    covered = 0
-    for _ in range(400):
-        e2 = np.sum((rng.normal(size=(200, 3)) * scales) ** 2, axis=1)
-        lo, hi = rms_confidence_interval(e2)
-        covered += lo <= rho <= hi
-    assert 0.92 <= covered / 400 <= 0.98
+    R, T = 4000, 400
+    e2 = np.sum((rng.normal(size=(R, T, 3)) * scales) ** 2, axis=2)
+    covered = sum(lo <= rho <= hi for lo, hi in map(rms_confidence_interval, e2))
+    std = np.sqrt(0.95 * 0.05 / R)
+    assert 0.95 - 0.01 - Z_FAMILY * std <= covered / R <= 0.95 + Z_FAMILY * std, covered / R
 
 
 def test_progress_bar_is_quiet_off_terminal():
