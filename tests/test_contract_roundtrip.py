@@ -339,6 +339,14 @@ def test_compensate_error_column_is_the_covariance_propagated_to_the_tcp(noisy, 
             return tool_pose(result["robot"], qci, dev, points)[1]
         J = np.stack([(tcp(n, 1e-4) - tcp(n, -1e-4)) / 2e-4 for n in names], axis=1)
         assert float(row["error"]) == pytest.approx(np.sqrt(np.trace(J @ C @ J.T)), rel=1e-3, abs=2e-6)
-    # Same order as the design criterion: at the test pose, rho0 with sigma estimated.
-    assert 0.1 * result["sigma"] < float(rows[0]["error"]) < 3 * result["sigma"]
+    # At the test pose (row T1) the predicted error is the design criterion: rho0 of the plan that
+    # produced the data, with the sigma the fit estimated (doe's eq. 34 at the nominal geometry,
+    # against identify's covariance at the estimate: equal to first order in the deviations,
+    # 0.5 mm / 1 m and 0.03 deg: measured 0.03 %, allowed 0.5 %).  Catches an error column from the wrong
+    # covariance block, without the a-posteriori scale, or at the uncorrected joints' TCP.
+    from doe.evaluate import predicted_rho0
+    from doe.plan import read_plan
+    robot = model.load_robot("kr270")
+    rho0 = predicted_rho0(robot, read_plan(d / "plan.csv", robot), robot.test_pose[None], result["sigma"])
+    assert float(rows[0]["error"]) == pytest.approx(rho0, rel=0.005), (rows[0]["error"], rho0)
     assert np.all(np.abs(qc - q) < 1.0)  # corrections of a sub-mm, sub-0.1-deg robot are small

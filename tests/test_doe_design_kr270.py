@@ -50,11 +50,53 @@ def test_every_pose_within_limits_and_box(default_design, kr270):
     assert np.all((p >= lo) & (p <= hi))
 
 
-def test_reported_rho0_is_the_plans(default_design, kr270):
-    r = default_design
-    unknowns = Unknowns.build(kr270)
-    assert r.rho0 == pytest.approx(
-        plan_rho0(kr270, r.plan.q, r.plan.repeats, unknowns, kr270.test_pose[None], 0.01), rel=1e-9)
+def _eq34_with_station_and_tool(robot, q, repeats, q0, sigma):
+    """SPEC's rho0 [mm] written out here, without doe or model.unknowns.
+
+    x = (pi, station t [mm], station small rotation r [rad], tool points u_1..u_n [mm]); at the
+    nominal values (station = identity) y_ij = t + p_ij + r x p_ij with p_ij = p_F + R_F u_j, so
+    H_ij = [dp_ij/dpi, I, -[p_ij]x, R_F in u_j's columns].  The TCP (the points' centroid) moves
+    by R_F times the mean of the point moves.  The station's rotation unit does not matter: J0
+    has zero station columns.
+    """
+    n_pts, n_par = robot.n_points, len(robot.parameter_names)
+    n = n_par + 6 + 3 * n_pts
+    Jp = robot.parameter_jacobian(q)                           # (K, n_pts, 3, n_par)
+    R_F, _ = robot.flange_pose(q)
+    p = robot.positions(q)                                     # (K, n_pts, 3)
+    M = np.zeros((n, n))
+    for k in range(q.shape[0]):
+        for j in range(n_pts):
+            H = np.zeros((3, n))
+            H[:, :n_par] = Jp[k, j]
+            H[:, n_par:n_par + 3] = np.eye(3)
+            x, y, z = p[k, j]
+            H[:, n_par + 3:n_par + 6] = -np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+            H[:, n_par + 6 + 3 * j:n_par + 9 + 3 * j] = R_F[k]
+            M += repeats[k] * H.T @ H
+    J0 = np.zeros((3, n))
+    J0[:, :n_par] = robot.parameter_jacobian(q0[None], points=robot.tcp[None])[0, 0]
+    R0, _ = robot.flange_pose(q0[None])
+    for j in range(n_pts):
+        J0[:, n_par + 6 + 3 * j:n_par + 9 + 3 * j] = R0[0] / n_pts
+    return sigma * np.sqrt(np.trace(J0 @ np.linalg.solve(M, J0.T)))
+
+
+def test_reported_rho0_is_eq34_of_the_plan_file(default_design, kr270, tmp_path):
+    # The plan as written to plan.csv (6 decimals), read back with the csv module, evaluated by
+    # eq. 34 written out in the test: catches a rho0 of another plan (before refinement or
+    # rounding), a wrong J0 of the TCP, or a plan file that is not the design's.
+    import csv
+
+    from doe.plan import plan_to_csv
+
+    assert np.allclose(kr270.tcp, kr270.tool_points.mean(axis=0), atol=1e-6)   # centroid TCP
+    rows = list(csv.DictReader(plan_to_csv(default_design.plan).splitlines()))
+    q = np.array([[float(r[f"q{k}"]) for k in range(1, 7)] for r in rows])
+    repeats = np.array([int(r["repeats"]) for r in rows])
+    assert repeats.sum() == 18
+    expected = _eq34_with_station_and_tool(kr270, q, repeats, kr270.test_pose, 0.01)
+    assert default_design.rho0 == pytest.approx(expected, rel=1e-6)
 
 
 def test_better_than_random_and_d_optimal(default_design, kr270):

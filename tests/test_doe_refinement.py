@@ -74,10 +74,12 @@ def test_refinement_keeps_an_optimal_start():
                           J0=pose_rows(robot, [[-45.0, 90.0]], unknowns))
     q = np.array([[0.0, -90.0], [0.0, 90.0]])            # D-optimal = test-pose optimal at q20 = 90
     rp = refine_poses(robot, unknowns, q, [1, 1], crit, np.ones(2))
-    assert rp.value <= rp.start_value
+    # Whether or not the refinement reports a move, the plan it returns must still be optimal:
+    # rho0 = 1 mm and mean cos q2 = 0 (eq. 42 at q20 = 90 deg); unchanged when not accepted.
+    assert rp.value <= rp.start_value * (1 + 1e-12)
     assert np.sqrt(rp.value) == pytest.approx(1.0, rel=1e-9)
-    if not rp.accepted:
-        assert np.array_equal(rp.q, q)
+    assert np.mean(np.cos(np.radians(rp.q[:, 1]))) == pytest.approx(0.0, abs=1e-6)
+    assert rp.accepted or np.array_equal(rp.q, q)
 
 
 def test_refined_plan_keeps_m_well_conditioned_and_its_rho0_holds_in_monte_carlo():

@@ -39,7 +39,12 @@ def test_two_stations_with_a_fifth_of_the_points_missing(two_station_data, kr270
     z = truth.x_error(result) / result.std
     assert np.max(np.abs(z)) < 4.0, dict(zip(result.names, np.round(z, 2)))
     assert result.dof == 3 * 72 - (18 + 12 + 9)
-    assert 0.6 * 0.05 < result.sigma < 1.4 * 0.05
+    # sigma^2 dof / 0.05^2 ~ chi2(177): two-sided at 1e-3 (sigma within about -17 % .. +19 %).
+    # Catches sigma from the wrong degrees of freedom only when grossly wrong, e.g. divided by
+    # the number of coordinates of one station, or not square-rooted.
+    from scipy.stats import chi2
+    lo, hi = np.sqrt(chi2.ppf([5e-4, 1 - 5e-4], result.dof) / result.dof) * 0.05
+    assert lo < result.sigma < hi, (lo, result.sigma, hi)
     assert set(result.station_poses) == {"S1", "S2"}
 
 

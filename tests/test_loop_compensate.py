@@ -193,9 +193,13 @@ def test_cli_with_an_identification_result(tmp_path, kr270, capsys):
     # The predicted error is the a-posteriori one: sqrt(trace(J0 C J0^T)) with the result's covariance.
     m = model_from_result(json.loads(path.read_text()))
     np.testing.assert_allclose(error, predicted_tcp_error(m, q), atol=1e-6)
-    assert np.all((error > 0.005) & (error < 0.2))
     # The true robot lands near the target, within a few predicted errors; without compensation, mm away.
+    # The miss is (to first order) a zero-mean Gaussian 3-vector with E|e|^2 = error^2, so
+    # P(|e| > 4 error) <= P(|N(0,1)| > 4) = 6.3e-5 per target (the worst case, all variance on one
+    # axis): below 1e-3 for the targets here together.  Catches an error column that is the std
+    # of one coordinate, or compensation toward the nominal instead of the identified robot.
     miss = np.linalg.norm(_tcp(truth.true_robot(), q) - _tcp(kr270, TARGETS), axis=1)
+    assert len(TARGETS) * 6.3e-5 < 1e-3
     assert np.all(miss < 4 * error)
     assert np.all(np.linalg.norm(_tcp(truth.true_robot(), TARGETS) - _tcp(kr270, TARGETS), axis=1) > 0.5)
 

@@ -62,8 +62,13 @@ def test_cli_round_trip_positions_recomputed_from_truth_match_to_noise_level(tmp
     for p in doc["parameters"]:
         assert p["estimate"] == pytest.approx(p["nominal"] + p["deviation"])
     e = xyz - _positions_from_truth_document(doc, q, point, station)
-    assert np.max(np.abs(e)) < 6 * 0.01
-    assert 0.8 * 0.01 < np.sqrt(np.mean(e * e)) < 1.2 * 0.01
+    # e is the noise (plus 1e-6 mm of CSV rounding): sum(e^2) / sigma^2 ~ chi2(162), two-sided at
+    # 9e-4; and max |e| of 162 normals exceeds 5 sigma with probability 162 * 5.7e-7 < 1e-4.
+    # Catches a noise std off by 20 % (e.g. sigma applied to the distance, not per coordinate).
+    from scipy.stats import chi2
+    assert np.max(np.abs(e)) < 5.0 * 0.01
+    lo, hi = chi2.ppf([4.5e-4, 1 - 4.5e-4], e.size)
+    assert lo < np.sum(e * e) / 0.01 ** 2 < hi
     # Two stations, each seeing every pose (execution in passes, cut in two blocks).
     for sid in ("S1", "S2"):
         poses = {tuple(qk) for qk, s in zip(q, station) if s == sid}
@@ -104,12 +109,19 @@ def test_tracker_noise_has_the_stated_covariance(kr270):
         # Whitened noise must have identity covariance.
         w, V = np.linalg.eigh(Sigma)
         z = e[rows] @ (V / np.sqrt(w))
-        S = z.T @ z / z.shape[0]
-        assert np.max(np.abs(S - np.eye(3))) < 0.1, S
+        # 3,000 whitened samples: diagonal of S has std sqrt(2 / T) = 0.026, off-diagonal
+        # 1 / sqrt(T) = 0.018.  3 points x (6 entries + 2 stds) = 24 checks, Bonferroni at 1e-3
+        # family-wise: 4.06 standard errors each.  Catches radial and transverse stds swapped, or
+        # the C term in um per mm instead of per m.
+        T = z.shape[0]
+        S = z.T @ z / T
+        zc = 4.06
+        assert np.all(np.abs(np.diag(S) - 1) < zc * np.sqrt(2 / T)), S
+        assert np.all(np.abs(S[np.triu_indices(3, 1)]) < zc / np.sqrt(T)), S
         radial = e[rows] @ ell
-        assert np.std(radial) == pytest.approx(A, rel=0.1)
+        assert np.std(radial) == pytest.approx(A, rel=zc / np.sqrt(2 * T))
         transverse = e[rows] - np.outer(radial, ell)
-        assert np.sqrt(np.mean(np.sum(transverse ** 2, axis=1)) / 2) == pytest.approx(s, rel=0.1)
+        assert np.sqrt(np.mean(np.sum(transverse ** 2, axis=1)) / 2) == pytest.approx(s, rel=zc / np.sqrt(4 * T))
         assert s < 0.5 * A      # the two stds are told apart
 
 
