@@ -51,6 +51,7 @@ def get_argument_parser():
                    help="report the smallest N whose plan reaches this rho0 [mm]")
     d.add_argument("-o", "--output", default="plan.csv", metavar="plan.csv", help="plan file to write (default plan.csv)")
     d.add_argument("--report", default="design.json", metavar="design.json", help="report to write (default design.json)")
+    d.add_argument("--html", default=None, metavar="FILE", help="also write a self-contained HTML report")
 
     e = sub.add_parser("evaluate", help="predicted and Monte-Carlo rho0 of a plan")
     e.add_argument("plan", metavar="PLAN.csv")
@@ -60,6 +61,7 @@ def get_argument_parser():
     e.add_argument("--fix", default="", metavar="NAMES", help="comma-separated parameters held at nominal")
     e.add_argument("--trials", type=int, default=0, metavar="T", help="Monte-Carlo trials (default 0: prediction only)")
     e.add_argument("--report", default=None, metavar="evaluate.json", help="report to write")
+    e.add_argument("--html", default=None, metavar="FILE", help="also write a self-contained HTML report")
 
     s = sub.add_parser("simulate", help="synthetic measurements of a plan from a perturbed robot")
     s.add_argument("plan", metavar="PLAN.csv")
@@ -82,7 +84,9 @@ def get_argument_parser():
 def main(argv=None):
     from model.cli_support import run_command
 
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = get_argument_parser().parse_args(argv)
+    args.argv = argv                        # the command line, for the reports' provenance
     if args.command == "design":
         from .design_command import run
     elif args.command == "evaluate":

@@ -80,7 +80,7 @@ def run(args):
     from .plan import plan_to_csv
     from .result import design_document
 
-    check_outputs([("-o", args.output), ("--report", args.report)],
+    check_outputs([("-o", args.output), ("--report", args.report), ("--html", args.html)],
                   [("candidates file", args.candidates_file), robot_input(args.robot)])
     robot = load_robot(args.robot)
     test_poses = None
@@ -104,6 +104,7 @@ def run(args):
     if args.target_rho0 is not None and not (np.isfinite(args.target_rho0) and args.target_rho0 > 0):
         raise UserError(f"--target-rho0 {args.target_rho0}: expected a positive rho0 in mm")
     out_plan, out_report = Path(args.output), Path(args.report)
+    out_html = Path(args.html) if args.html else None
 
     from model.progress import Progress
 
@@ -112,24 +113,39 @@ def run(args):
                         sigma=args.sigma, candidates=candidates, seed=args.seed, known=known, fix=fix,
                         criterion=args.criterion, candidates_source=candidates_source, progress=progress)
     doc = design_document(result)
-    for line in summary_lines(result):
+    printed = summary_lines(result)
+    for line in printed:
         print(line)
     if args.tradeoff:
         with Progress(label="doe design") as progress:
             rows = tradeoff(result, progress=progress)
         for line in tradeoff_lines(rows, result.measurements):
             print(line)
+            printed.append(line)
         doc["tradeoff"] = [{"poses": r["poses"], "repeats": r["repeats"], "rho0": r["rho0"]} for r in rows]
     if args.target_rho0 is not None:
         with Progress(label="doe design") as progress:
             target = smallest_measurements(result, args.target_rho0, poses=args.poses, progress=progress)
-        print(f"target rho0 {args.target_rho0:g} mm: reached with N = {target['measurements']} "
-              f"measurements on {target['poses']} poses (rho0 = {target['rho0']:.6g} mm)")
+        line = (f"target rho0 {args.target_rho0:g} mm: reached with N = {target['measurements']} "
+                f"measurements on {target['poses']} poses (rho0 = {target['rho0']:.6g} mm)")
+        print(line)
+        printed.append(line)
         doc["target"] = {"rho0": target["target"], "measurements": target["measurements"],
                          "poses": target["poses"], "achieved_rho0": target["rho0"]}
     plan_text = plan_to_csv(result.plan)
     report_text = json.dumps(doc, indent=2) + "\n"
+    files = [(out_plan, plan_text), (out_report, report_text)]
+    if out_html is not None:
+        from model.provenance import provenance, robot_source
+
+        from .design_html import design_html
+
+        inputs = [robot_source(args.robot)] + ([("candidates", candidates_source)] if candidates_source else [])
+        files.append((out_html, design_html(json.loads(report_text), result,
+                                            provenance("python -m doe", getattr(args, "argv", []), inputs),
+                                            printed)))
     # Whole or not at all: a failed report leaves the previous plan as it was.
-    write_files_atomic([(out_plan, plan_text), (out_report, report_text)])
-    print(f"wrote {out_plan} and {out_report} ({result.time_s:.1f} s)")
+    write_files_atomic(files)
+    print(f"wrote {out_plan} and {out_report}" + (f" and {out_html}" if out_html is not None else "")
+          + f" ({result.time_s:.1f} s)")
     return 0

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.cli_support import check_outputs, parse_joint_values, parse_names, robot_input, write_text_atomic
+from model.cli_support import check_outputs, parse_joint_values, parse_names, robot_input, write_files_atomic
 from model.errors import UserError
 
 __all__ = ["run", "evaluation_document", "monte_carlo_warnings"]
@@ -82,7 +82,8 @@ def run(args):
     from .plan import check_plan, read_plan
     from .simulate import DEFAULT_DEVIATION_STD
 
-    check_outputs([("--report", args.report)], [("plan", args.plan), robot_input(args.robot)])
+    check_outputs([("--report", args.report), ("--html", args.html)],
+                  [("plan", args.plan), robot_input(args.robot)])
     robot = load_robot(args.robot)
     plan = read_plan(args.plan, robot)
     check_plan(plan, robot, args.plan, "python -m doe evaluate")
@@ -117,9 +118,22 @@ def run(args):
             print(f"failed trials        {result.failures} (left out)", file=sys.stderr)
         for message in monte_carlo_warnings(result):
             print(f"python -m doe evaluate: warning: {message}", file=sys.stderr)
-    if args.report:
+    if args.report or args.html:
         doc = evaluation_document(result, robot=robot, plan=plan, plan_path=args.plan, test_poses=test_poses,
                                   sigma=args.sigma, known=known, fix=fix, seed=args.seed,
                                   deviation_std=DEFAULT_DEVIATION_STD)
-        write_text_atomic(args.report, json.dumps(doc, indent=2, allow_nan=False) + "\n")
+        text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+        files = [(args.report, text)] if args.report else []
+        if args.html:
+            from model.provenance import provenance, robot_source
+
+            from .evaluate_html import evaluation_html
+
+            prov = provenance("python -m doe", getattr(args, "argv", []),
+                              [("plan", args.plan), robot_source(args.robot)])
+            warnings = monte_carlo_warnings(result) if result.trials else []
+            files.append((args.html, evaluation_html(json.loads(text), result, robot=robot, plan=plan,
+                                                     test_poses=test_poses, provenance=prov,
+                                                     warnings=warnings)))
+        write_files_atomic(files)
     return 0

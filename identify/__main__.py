@@ -24,6 +24,7 @@ def get_argument_parser():
     p.add_argument("--sampling", type=int, default=0, metavar="N", help="sampling-based intervals from N samples")
     p.add_argument("--validate", default=None, metavar="MEAS.csv", help="held-out measurements to check")
     p.add_argument("--plots", default=None, metavar="DIR", help="write residual plots (PNG) here")
+    p.add_argument("--html", default=None, metavar="FILE", help="also write a self-contained HTML report")
     return p
 
 
@@ -49,6 +50,7 @@ def main(argv=None):
         from .compensate_command import run
         return run_command(run, args, "python -m identify compensate")
     args = get_argument_parser().parse_args(argv)
+    args.argv = argv                        # the command line, for the reports' provenance
     from .identify_command import run
     return run_command(run, args, "python -m identify")
 

@@ -58,6 +58,17 @@ def identify_options(args, robot):
     )
 
 
+def _provenance(args):
+    from model.provenance import provenance, robot_source
+
+    inputs = [("measurements", args.measurements), robot_source(args.robot)]
+    if args.validate:
+        inputs.append(("validation measurements", args.validate))
+    if args.bounds:
+        inputs.append(("bounds", args.bounds))
+    return provenance(PROG, getattr(args, "argv", []), inputs)
+
+
 def run(args):
     """Run the identification command; user errors raise :class:`UserError` (exit 2)."""
     from .identification import identify
@@ -77,7 +88,7 @@ def run(args):
 
     plot_files = ([("--plots", Path(args.plots) / name) for name in PLOT_FILES]
                   if args.plots and Path(args.plots).is_dir() else [])
-    check_outputs([("-o", args.output)] + plot_files,
+    check_outputs([("-o", args.output), ("--html", args.html)] + plot_files,
                   [("measurement file", args.measurements), ("--validate file", args.validate),
                    robot_input(args.robot), ("--bounds file", args.bounds)])
 
@@ -102,10 +113,16 @@ def run(args):
         pngs = render_plots(result, measurements)
     # Whole or not at all: a failed write (full disk) leaves no plot, no directory, no report.
     files = [(Path(args.plots) / name, data) for name, data in pngs.items()] if pngs else []
-    write_files_atomic(files + [(args.output, text)], directories=[args.plots] if pngs else [])
+    files.append((args.output, text))
+    if args.html:
+        from .html_report import identification_html
+
+        files.append((args.html, identification_html(json.loads(text), result, _provenance(args))))
+    write_files_atomic(files, directories=[args.plots] if pngs else [])
 
     sys.stdout.write(format_tables(result, robot, validation=validation))
-    print(f"wrote {args.output}" + (f" and plots in {args.plots}" if pngs is not None else ""))
+    print(f"wrote {args.output}" + (f" and {args.html}" if args.html else "")
+          + (f" and plots in {args.plots}" if pngs is not None else ""))
     for message in result.warnings:
         _warn(message)
     if validation is not None:

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Uncertainty", "posterior", "student_t_quantile"]
+__all__ = ["Uncertainty", "posterior", "student_t_quantile", "correlation_matrix"]
 
 
 @dataclass
@@ -55,11 +55,19 @@ class Uncertainty:
 
     def correlation(self):
         """Correlation matrix (zero rows/columns for fixed unknowns)."""
-        s = np.where(self.std > 0, self.std, 1.0)
-        C = self.covariance / np.outer(s, s)
-        C[self.std == 0, :] = 0.0
-        C[:, self.std == 0] = 0.0
-        return C
+        return correlation_matrix(self.covariance)
+
+
+def correlation_matrix(covariance):
+    r"""Correlation matrix :math:`C_{ij} / \sqrt{C_{ii} C_{jj}}` of a covariance; zero rows and
+    columns where the variance is zero (fixed unknowns, or held on a bound)."""
+    C = np.asarray(covariance, dtype=float)
+    std = np.sqrt(np.clip(np.diag(C), 0.0, None))
+    s = np.where(std > 0, std, 1.0)
+    R = C / np.outer(s, s)
+    R[std == 0, :] = 0.0
+    R[:, std == 0] = 0.0
+    return R
 
 
 def student_t_quantile(dof, p=0.975):
