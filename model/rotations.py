@@ -40,24 +40,35 @@ def rotation_from_vector(rotvec):
 
 
 def vector_from_rotation(R):
-    """Rotation vector of ``R`` (inverse of :func:`rotation_from_vector`).
+    r"""Rotation vector of ``R`` (inverse of :func:`rotation_from_vector`), vectorized.
 
-    R : array, shape (3, 3)  ->  array, shape (3,), [rad], norm in [0, pi]
+    .. math:: \theta = \operatorname{atan2}(\|a\|, (\operatorname{tr} R - 1)/2),\quad
+              a = \tfrac12 (R_{21}-R_{12},\ R_{02}-R_{20},\ R_{10}-R_{01}),\quad
+              r = \theta\, a / \|a\|
+
+    with the axis taken from the symmetric part of R near :math:`\theta = \pi`.
+
+    R : array, shape (..., 3, 3)  ->  array, shape (..., 3), [rad], norm in [0, pi]
     """
     R = np.asarray(R, dtype=float)
-    cos_theta = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    axis_sin = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
-    theta = np.arctan2(np.linalg.norm(axis_sin), cos_theta)   # better conditioned than arccos
-    if theta < 1e-6:
-        return axis_sin  # sin(theta) k ~ theta k
-    if np.pi - theta > 1e-4:
-        return axis_sin * (theta / np.sin(theta))
-    # Near pi: axis from the symmetric part, k k^T = (R + R^T - 2 cos(theta) I) / (2 (1 - cos(theta))),
-    # sign from the antisymmetric part.
-    B = (R + R.T - 2.0 * cos_theta * np.eye(3)) / (2.0 * (1.0 - cos_theta))
-    i = int(np.argmax(np.diag(B)))
-    k = B[i] / np.sqrt(max(B[i, i], 1e-300))
-    k /= np.linalg.norm(k)
-    if np.dot(k, axis_sin) < 0:
-        k = -k
-    return k * theta
+    cos_theta = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    axis_sin = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                         R[..., 1, 0] - R[..., 0, 1]], axis=-1) / 2.0
+    sin_theta = np.linalg.norm(axis_sin, axis=-1)
+    theta = np.arctan2(sin_theta, cos_theta)   # better conditioned than arccos
+    # theta < 1e-6: sin(theta) k ~ theta k; otherwise scale by theta / sin(theta).
+    scale = np.where(theta < 1e-6, 1.0, theta / np.where(sin_theta > 0, sin_theta, 1.0))
+    out = axis_sin * scale[..., None]
+    near_pi = np.pi - theta <= 1e-4
+    if np.any(near_pi):
+        # Near pi: axis from the symmetric part, k k^T = (R + R^T - 2 cos(theta) I) / (2 (1 - cos(theta))),
+        # sign from the antisymmetric part.
+        Rn, cn, an, tn = R[near_pi], cos_theta[near_pi], axis_sin[near_pi], theta[near_pi]
+        B = (Rn + np.swapaxes(Rn, -1, -2) - 2.0 * cn[:, None, None] * np.eye(3)) / (2.0 * (1.0 - cn))[:, None, None]
+        i = np.argmax(np.diagonal(B, axis1=-2, axis2=-1), axis=-1)
+        rows = np.arange(len(i))
+        k = B[rows, i] / np.sqrt(np.maximum(B[rows, i, i], 1e-300))[:, None]
+        k /= np.linalg.norm(k, axis=-1, keepdims=True)
+        k[np.einsum("ki,ki->k", k, an) < 0] *= -1.0
+        out[near_pi] = k * tn[:, None]
+    return out
