@@ -30,14 +30,28 @@ def get_argument_parser():
 
 def get_compensate_parser():
     p = OneLineArgumentParser(prog="python -m identify compensate",
-                                description="Corrected joint targets from an identification result.")
+                                description="Corrected robot program (joint or Cartesian targets) from an identification result.")
     p.add_argument("targets", metavar="TARGETS.csv")
     p.add_argument("--result", required=True, metavar="result.json")
-    p.add_argument("-o", "--output", default=None, metavar="out.csv", help="CSV to write (default stdout)")
+    p.add_argument("-o", dest="output", default=None, metavar="out.csv", help="CSV to write (default stdout)")
     p.add_argument("--position-only", action="store_true", help="match the TCP alone, smallest joint change")
     p.add_argument("--payload", default=None, metavar="KG[,X,Y,Z]",
                    help="production payload (kg, centre of mass in F, mm) for the gravity compliance; "
                         "needs link masses in the robot file")
+    p.add_argument("--orientation", default=None, choices=["abc", "wpr", "quat", "rotvec"],
+                   help="orientation columns of Cartesian targets: abc a,b,c (KUKA), wpr w,p,r (FANUC), "
+                        "quat qw,qx,qy,qz (ABB), rotvec rx,ry,rz (deg); default from the header")
+    p.add_argument("--output", dest="output_mode", default="joints", choices=["joints", "cartesian"],
+                   help="joints (default): joints for the identified robot; cartesian: poses to send to "
+                        "the unmodified (nominal) controller")
+    p.add_argument("--keep-going", action="store_true",
+                   help="write every row, marking those that cannot be corrected in the status column")
+    p.add_argument("--tcp", default=None, metavar="X,Y,Z", help="production TCP in F (mm), not moved by the "
+                                                                "measured tool points")
+    p.add_argument("--tool-frame", default=None, metavar="X,Y,Z,RX,RY,RZ",
+                   help="production tool frame in F (mm, rotation vector deg)")
+    p.add_argument("--user-frame", default=None, metavar="X,Y,Z,RX,RY,RZ",
+                   help="frame of the Cartesian targets in the robot base frame (mm, rotation vector deg)")
     return p
 
 

@@ -17,6 +17,13 @@ smallest joint change:
 
 (Gauss-Newton projections: :math:`q_{k+1} = q + J^+\,(e_k + J\,(q_k - q))`).
 
+Cartesian targets (:func:`compensate_poses`) give the goal pose of a tool
+frame directly: :math:`(R_g, p_g)`, reached from the nominal robot's solution
+:math:`q^{nom}` (the branch, see :mod:`model.inverse_kinematics`). The tool frame of
+the measurement tool is F moved to the TCP, carried with the reference points:
+:math:`(I, c)` on the nominal robot and :math:`(R_u, c^{id})` on the identified one; a
+production tool frame (``--tool-frame``, ``--tcp``) is the same frame in F on both.
+
 The predicted remaining TCP error at q' is
 :math:`\sqrt{\mathrm{trace}(J_0\,C\,J_0^T)}` with :math:`J_0 = \partial p_{TCP}(q')/\partial x`
 over the unknowns and C their covariance from the identification.
@@ -28,12 +35,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from model.errors import DataFileError, UserError
-from model.rotations import skew, vector_from_rotation
+from model.inverse_kinematics import IKOptions, ToolFrame, solve_pose, task_jacobian, wrap_into_limits
 from model.tool import rigid_fit
 from model.unknowns import POINT_SUFFIXES, STATION_SUFFIXES, Unknowns, test_pose_jacobian
 
 __all__ = ["CalibratedModel", "CompensationResult", "TargetError", "model_from_result",
-           "compensate", "predicted_tcp_error", "generic_rank"]
+           "compensate", "compensate_poses", "predicted_tcp_error", "generic_rank", "OK"]
+
+#: The ``status`` of a target that was corrected.
+OK = "ok"
 
 
 class TargetError(UserError):
@@ -84,6 +94,19 @@ class CalibratedModel:
         """Nominal plus deviations, estimated tool points, moved TCP."""
         return self.nominal.calibrated(self.deviations, self.tool_points)
 
+    def tool_frames(self, production=None):
+        """(nominal, identified) :class:`~model.inverse_kinematics.ToolFrame` in F.
+
+        Without ``production``: F moved to the TCP, axes parallel to F, on the nominal
+        robot, and that frame carried with the estimated reference points (rotation
+        :math:`R_u`, origin the moved TCP) on the identified one. A production tool frame
+        (not moved by the reference points) is the same on both.
+        """
+        if production is not None:
+            return production, production
+        R_u, t_u = self.tool_motion
+        return ToolFrame.at(self.nominal.tcp), ToolFrame(R_u, t_u + R_u @ self.nominal.tcp)
+
 
 @dataclass(frozen=True, eq=False)
 class CompensationResult:
@@ -101,6 +124,8 @@ class CompensationResult:
         Angle between the identified tool orientation at ``q`` and the target
         (not matched with ``position_only``).
     iterations : array of int, shape (K,)
+    status : list of str, length K
+        ``"ok"`` or why the target could not be corrected (then its ``q`` is not usable).
     """
 
     q: np.ndarray
@@ -108,6 +133,17 @@ class CompensationResult:
     tcp_error: np.ndarray
     orientation_error: np.ndarray
     iterations: np.ndarray
+    status: list | None = None
+
+    @property
+    def ok(self):
+        """array of bool, shape (K,): the target was corrected."""
+        return np.array([s == OK for s in self.status], dtype=bool)
+
+    @property
+    def dq_max(self):
+        """Largest joint change against the nominal joints, per target: array (K,), [deg or mm]."""
+        return np.max(np.abs(self.q - self.targets), axis=1)
 
 
 def _document_key(document, key, path):
@@ -367,27 +403,16 @@ def generic_rank(robot, position_only, *, n_configs=8, seed=0, rtol=1e-8):
     cached = _GENERIC_RANK.setdefault(robot, {})
     if key not in cached:
         q = random_configurations(robot, n_configs, np.random.default_rng(seed))
-        A = _task_jacobian(robot, q, position_only, orientation_length=1000.0)
+        A = task_jacobian(robot, q, robot.tcp, position_only, orientation_length=1000.0)
         s = np.linalg.svd(A, compute_uv=False)
         cached[key] = int(np.max(np.sum(s > rtol * s[:, :1], axis=1)))
     return cached[key]
 
 
-def _task_jacobian(robot, q, position_only, orientation_length, flange_rotation=None):
-    """Rows d(TCP)/dq [mm/deg] (and L * d(orientation)/dq [mm/deg]): shape (K, 3 or 6, n_joints)."""
-    Jf = robot.flange_joint_jacobian(q)
-    R = robot.flange_pose(q)[0] if flange_rotation is None else flange_rotation
-    r = R @ robot.tcp                                          # (K, 3)
-    J_tcp = Jf[:, :3] - skew(r) @ Jf[:, 3:]
-    if position_only:
-        return J_tcp
-    return np.concatenate([J_tcp, orientation_length * Jf[:, 3:]], axis=1)
-
-
 def compensate(model, q, *, position_only=False, max_iterations=50, position_tolerance=1e-9,
                orientation_tolerance=1e-11, singular_tolerance=1e-3, orientation_length=1000.0,
-               check_limits=True, check_singular=True):
-    r"""Corrected joints of each nominal target ``q`` (see the module docstring).
+               check_limits=True, check_singular=True, production_tool=None, keep_going=False):
+    r"""Corrected joints of each nominal joint target ``q`` (see the module docstring).
 
     Parameters
     ----------
@@ -408,9 +433,13 @@ def compensate(model, q, *, position_only=False, max_iterations=50, position_tol
     orientation_length : float, [mm]
         Length that makes orientation rows comparable with position rows.
     check_limits : bool
-        Raise when a target or its correction leaves the joint limits.
+        Refuse a target or a correction outside the joint limits.
     check_singular : bool
-        Raise when a target or its correction is near a singularity.
+        Refuse a target or a correction near a singularity.
+    production_tool : ToolFrame, optional
+        A production tool frame in F instead of the measurement tool's.
+    keep_going : bool
+        Mark targets that cannot be corrected in ``status`` instead of raising.
 
     Returns
     -------
@@ -419,84 +448,95 @@ def compensate(model, q, *, position_only=False, max_iterations=50, position_tol
     Raises
     ------
     TargetError
-        Naming the target: out of limits, near a singularity, or unreachable
-        (no convergence; e.g. a full pose for a robot with fewer than 6 joints).
+        Naming the first target that cannot be corrected (out of limits, near a
+        singularity, or unreachable: no convergence; e.g. a full pose for a robot with
+        fewer than 6 joints), unless ``keep_going``.
+    """
+    nominal = model.nominal
+    q = nominal.check_joints(q)
+    tool_nominal, _ = model.tool_frames(production_tool)
+    R_F, o_F = nominal.flange_pose(q)
+    return compensate_poses(model, R_F @ tool_nominal.rotation, o_F + R_F @ tool_nominal.origin, q,
+                            position_only=position_only, max_iterations=max_iterations,
+                            position_tolerance=position_tolerance, orientation_tolerance=orientation_tolerance,
+                            singular_tolerance=singular_tolerance, orientation_length=orientation_length,
+                            check_limits=check_limits, check_singular=check_singular,
+                            production_tool=production_tool, keep_going=keep_going)
+
+
+def compensate_poses(model, goal_R, goal_p, q_nominal, *, position_only=False, max_iterations=50,
+                     position_tolerance=1e-9, orientation_tolerance=1e-11, singular_tolerance=1e-3,
+                     orientation_length=1000.0, check_limits=True, check_singular=True, production_tool=None,
+                     keep_going=False, status=None):
+    r"""Joints with which the identified robot puts the tool frame at the goal poses.
+
+    .. math:: R^{id}(q') = R_g, \qquad p^{id}(q') = p_g
+
+    Newton from the nominal solution ``q_nominal`` (with ``position_only``: the
+    solution nearest it). Other parameters as :func:`compensate`.
+
+    Parameters
+    ----------
+    goal_R : array, shape (K, 3, 3)
+        Goal orientation of the tool frame in the robot base frame.
+    goal_p : array, shape (K, 3), [mm]
+        Goal TCP in the robot base frame.
+    q_nominal : array, shape (K, n_joints), [deg or mm]
+        The nominal robot's joints at the goals (for joint targets: the targets).
+    status : list of str, optional
+        Targets already known not to be correctable (not ``"ok"``) are skipped.
+
+    Returns
+    -------
+    CompensationResult
     """
     nominal = model.nominal
     identified = model.identified_robot()
-    q = nominal.check_joints(q)
+    q = nominal.check_joints(q_nominal)
     K, n = q.shape
-    R_u, _ = model.tool_motion
-    R_nom, o_nom = nominal.flange_pose(q)
-    tcp_goal = o_nom + R_nom @ nominal.tcp                     # (K, 3)
-    R_goal = R_nom @ R_u.T                                      # flange orientation wanted
+    status = [OK] * K if status is None else list(status)
+    _, tool = model.tool_frames(production_tool)
     rank = generic_rank(nominal, position_only)
 
-    if check_limits:
-        inside = nominal.within_limits(q)
-        for k in np.flatnonzero(~inside):
-            raise TargetError(int(k), _limits_message(nominal, q[k], "target"))
-    if check_singular:
-        _check_singular(nominal, q, position_only, rank, singular_tolerance, orientation_length, "target")
+    def mark(rows, messages):
+        for k, message in zip(rows, messages):
+            if status[k] == OK:
+                status[k] = message
+                if not keep_going:
+                    raise TargetError(int(k), message)
 
+    if check_limits:
+        outside = np.flatnonzero(~nominal.within_limits(q))
+        mark(outside, [_limits_message(nominal, q[k], "target") for k in outside])
+    if check_singular:
+        _check_singular(nominal, q, tool.origin, position_only, rank, singular_tolerance, orientation_length,
+                        "target", mark)
     qc = q.copy()
+    err_p = np.zeros(K)
+    err_r = np.zeros(K)
     iterations = np.zeros(K, dtype=int)
-    active = np.ones(K, dtype=bool)
-    for it in range(max_iterations + 1):
-        R_c, o_c = identified.flange_pose(qc)
-        e_p = tcp_goal - (o_c + R_c @ identified.tcp)
-        e_r = np.array([vector_from_rotation(Rg @ Rc.T) for Rg, Rc in zip(R_goal, R_c)])
-        err_p = np.linalg.norm(e_p, axis=1)
-        err_r = np.linalg.norm(e_r, axis=1)
-        done = err_p <= position_tolerance
-        if not position_only:
-            done &= err_r <= orientation_tolerance
-        active = ~done
-        if not np.any(active) or it == max_iterations:
-            break
-        iterations[active] += 1
-        idx = np.flatnonzero(active)
-        A = _task_jacobian(identified, qc[idx], position_only, orientation_length, R_c[idx])
-        if position_only:
-            b = e_p[idx] + np.einsum("kij,kj->ki", A, qc[idx] - q[idx])
-            for i, k in enumerate(idx):
-                qc[k] = q[k] + np.linalg.lstsq(A[i], b[i], rcond=1e-12)[0]
-        else:
-            b = np.concatenate([e_p[idx], orientation_length * e_r[idx]], axis=1)
-            for i, k in enumerate(idx):
-                qc[k] = qc[k] + np.linalg.lstsq(A[i], b[i], rcond=1e-12)[0]
-    for k in np.flatnonzero(active):
+    rows = np.flatnonzero([s == OK for s in status])
+    if rows.size:
+        options = IKOptions(max_iterations=max_iterations, position_tolerance=position_tolerance,
+                            orientation_tolerance=orientation_tolerance, orientation_length=orientation_length)
+        sol = solve_pose(identified, tool, np.asarray(goal_R)[rows], np.asarray(goal_p)[rows], q[rows],
+                         position_only=position_only, anchor=q[rows] if position_only else None, options=options)
+        qc[rows], err_p[rows], err_r[rows], iterations[rows] = (
+            sol.q, sol.position_error, np.radians(sol.orientation_error), sol.iterations)
         what = "TCP" if position_only else "tool pose"
-        hint = "" if position_only or n >= 6 else f" (a robot with {n} joints cannot match a full pose; " \
-                                                   "use --position-only)"
-        raise TargetError(int(k), f"the identified robot cannot reach the nominal {what} "
-                                  f"(error {err_p[k]:.3g} mm, {np.degrees(err_r[k]):.3g} deg after "
-                                  f"{max_iterations} iterations){hint}")
-    qc = _wrap_into_limits(nominal, qc)
+        hint = "" if position_only or n >= 6 else \
+            f" (a robot with {n} joints cannot match a full pose; use --position-only)"
+        failed = rows[~sol.converged]
+        mark(failed, [f"the identified robot cannot reach the {what} (error {err_p[k]:.3g} mm, "
+                      f"{np.degrees(err_r[k]):.3g} deg after {max_iterations} iterations){hint}" for k in failed])
+    qc = wrap_into_limits(nominal, qc)
     if check_limits:
-        inside = nominal.within_limits(qc)
-        for k in np.flatnonzero(~inside):
-            raise TargetError(int(k), _limits_message(nominal, qc[k], "corrected joints"))
+        outside = np.flatnonzero(~nominal.within_limits(qc))
+        mark(outside, [_limits_message(nominal, qc[k], "corrected joints") for k in outside])
     if check_singular:
-        _check_singular(identified, qc, position_only, rank, singular_tolerance, orientation_length,
-                        "corrected joints")
-    return CompensationResult(qc, q, err_p, np.degrees(err_r), iterations)
-
-
-def _wrap_into_limits(robot, q):
-    """A revolute joint pushed past a limit by the correction (179.999 -> 180.017 deg) is the same
-    pose 360 deg away: take that one when it is inside the limits."""
-    q = q.copy()
-    lim = robot.joint_limits
-    for j, kind in enumerate(robot.joint_types):
-        if kind != "revolute":
-            continue
-        for shift in (-360.0, 360.0):
-            moved = q[:, j] + shift
-            outside = (q[:, j] < lim[j, 0] - 1e-9) | (q[:, j] > lim[j, 1] + 1e-9)
-            fits = (moved >= lim[j, 0] - 1e-9) & (moved <= lim[j, 1] + 1e-9)
-            q[outside & fits, j] = moved[outside & fits]
-    return q
+        _check_singular(identified, qc, tool.origin, position_only, rank, singular_tolerance, orientation_length,
+                        "corrected joints", mark)
+    return CompensationResult(qc, q, err_p, np.degrees(err_r), iterations, status)
 
 
 def _limits_message(robot, qk, what):
@@ -507,22 +547,25 @@ def _limits_message(robot, qk, what):
     return f"{what} outside the joint limits"
 
 
-def _check_singular(robot, q, position_only, rank, tolerance, orientation_length, what):
-    A = _task_jacobian(robot, q, position_only, orientation_length)
+def _check_singular(robot, q, tool_origin, position_only, rank, tolerance, orientation_length, what, mark):
+    A = task_jacobian(robot, q, tool_origin, position_only, orientation_length)
     s = np.linalg.svd(A, compute_uv=False)
     ratio = s[:, rank - 1] / s[:, 0]
-    for k in np.flatnonzero(ratio < tolerance):
-        raise TargetError(int(k), f"{what} near a singularity (singular value ratio {ratio[k]:.2g} "
-                                  f"< {tolerance:g}); move the target away from it")
+    near = np.flatnonzero(ratio < tolerance)
+    mark(near, [f"{what} near a singularity (singular value ratio {ratio[k]:.2g} < {tolerance:g}); "
+                "move the target away from it" for k in near])
 
 
-def predicted_tcp_error(model, q):
+def predicted_tcp_error(model, q, tcp=None):
     r"""Predicted RMS TCP error left at ``q``: :math:`\sqrt{\mathrm{trace}(J_0 C J_0^T)}` [mm].
 
     Parameters
     ----------
     model : CalibratedModel (with ``covariance``)
     q : array, shape (K, n_joints), [deg or mm]
+    tcp : array, shape (3,), [mm in F], optional
+        A production TCP fixed in F (``--tcp``, ``--tool-frame``): only the robot
+        parameters move it. Default the measurement tool's TCP, moved with the points.
 
     Returns
     -------
@@ -530,7 +573,16 @@ def predicted_tcp_error(model, q):
     """
     if model.covariance is None:
         raise UserError("the identification result has no covariance: cannot predict the remaining error")
-    J0 = test_pose_jacobian(model.nominal, q, model.unknowns, deviations=model.deviations,
-                            tool_points=model.tool_points)
+    if tcp is None:
+        J0 = test_pose_jacobian(model.nominal, q, model.unknowns, deviations=model.deviations,
+                                tool_points=model.tool_points)
+    else:
+        robot, unknowns = model.nominal, model.unknowns
+        q = robot.check_joints(q)
+        J0 = np.zeros((q.shape[0], 3, unknowns.size))
+        if unknowns.n_parameters:
+            J = robot.parameter_jacobian(q, model.deviations, points=np.asarray(tcp, float)[None, :])[:, 0]
+            cols = [robot.parameter_index(name) for name in unknowns.parameter_names]
+            J0[:, :, unknowns.parameter_slice] = J[..., cols]
     var = np.einsum("kia,ab,kib->k", J0, model.covariance, J0)
     return np.sqrt(np.clip(var, 0.0, None))

@@ -1,23 +1,37 @@
-"""``python -m identify compensate TARGETS.csv --result result.json [-o out.csv] [--position-only]``.
+"""``python -m identify compensate TARGETS.csv --result result.json [-o out.csv] ...`` (SPEC v2).
 
-TARGETS.csv has a header with the columns ``q1..qN`` (deg, the robot's joint
-count; ``#`` lines are comments); other columns (an id, ``repeats``...) are
-copied through. The output has the same columns with ``q1..qN`` corrected,
-followed by ``error``: the predicted RMS TCP error left [mm].
+TARGETS.csv has a header (``#`` lines are comments) with either the joint
+columns ``q1..qN`` (deg, the robot's joint count) or Cartesian TCP targets
+``x,y,z`` (mm) with the orientation columns of one convention
+(:mod:`model.orientation`: ``a,b,c``, ``w,p,r``, ``qw,qx,qy,qz``, ``rx,ry,rz``),
+optionally with ``q1..qN`` too (they choose the branch). Other columns (an id,
+``repeats``...) are copied through. The output has the same columns with the
+corrected ones replaced (``--output joints``: ``q1..qN``; ``--output cartesian``:
+``x,y,z`` and the orientation columns, and ``q1..qN`` when present; missing ones
+appended), followed by ``error`` (predicted RMS TCP error left, mm), ``dq_max``
+(largest joint change against the nominal solution, deg) and ``status``.
 """
 
 import csv
 import io
 import json
+import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from model.cli_support import check_outputs, write_text_atomic
-from model.errors import DataFileError
+from model.errors import DataFileError, UserError
 
-__all__ = ["run", "read_targets", "read_result"]
+__all__ = ["run", "read_targets", "read_result", "read_program", "Program"]
+
+PROG = "python -m identify compensate"
+#: A joint change above this [deg] (near a singularity) is warned about.
+WARN_DQ_DEG = 1.0
+#: Output columns this command adds (dropped from the input when present).
+ADDED_COLUMNS = ("error", "dq_max", "status")
 
 
 def read_result(path):
@@ -70,40 +84,288 @@ def read_targets(path, robot):
     return table.header, table.rows, table.lines, table.q
 
 
+@dataclass(frozen=True, eq=False)
+class Program:
+    """A targets file.
+
+    Attributes
+    ----------
+    header : list of str
+    rows : list of list of str
+    lines : list of int (1-based line of each row)
+    q : array, shape (K, n_joints), [deg or mm], or None (no joint columns)
+    xyz : array, shape (K, 3), [mm], or None (joint targets)
+    orientation : array, shape (K, n_columns), or None
+    convention : str or None
+    problems : list of str
+        Per row, why it cannot be used (``""`` when it can).
+    """
+
+    header: list
+    rows: list
+    lines: list
+    q: np.ndarray | None
+    xyz: np.ndarray | None
+    orientation: np.ndarray | None
+    convention: str | None
+    problems: list
+
+    @property
+    def cartesian(self):
+        return self.xyz is not None
+
+
+def read_program(path, robot, orientation=None):
+    """Read TARGETS.csv: joint targets (as before) or Cartesian targets (module docstring).
+
+    Header defects are a :class:`DataFileError`; a row whose cells are not finite numbers,
+    or whose orientation is unusable (zero quaternion, radian-looking angles), is
+    reported in ``problems`` (the caller decides whether that ends the command).
+    """
+    from model.orientation import ORIENTATION_COLUMNS, convention_from_header, orientation_problems
+
+    path = Path(path)
+    if not path.is_file():
+        raise DataFileError(path, "no such targets file")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as e:
+        raise DataFileError(path, f"cannot be read ({e})") from None
+    table = [(i, [c.strip() for c in r]) for i, r in enumerate(csv.reader(text.splitlines()), 1)
+             if r and not r[0].lstrip().startswith("#")]
+    if not table:
+        raise DataFileError(path, "empty targets file; expected a header with q1..qN or x,y,z and orientation")
+    line, header = table[0]
+    if not all(c in header for c in ("x", "y", "z")):
+        if any(c in header for c in ("x", "y", "z")):
+            missing = [c for c in ("x", "y", "z") if c not in header]
+            raise DataFileError(path, f"header lacks column(s) {','.join(missing)} of a Cartesian target", line)
+        header, rows, lines, q = read_targets(path, robot)
+        return Program(header, rows, lines, q, None, None, None, [""] * len(rows))
+    try:
+        convention = convention_from_header(header, orientation)
+    except ValueError as e:
+        raise DataFileError(path, str(e), line) from None
+    joint_names = [f"q{k}" for k in range(1, robot.n_joints + 1)]
+    present = [c for c in joint_names if c in header]
+    if present and len(present) != len(joint_names):
+        missing = [c for c in joint_names if c not in header]
+        raise DataFileError(path, f"header lacks column(s) {','.join(missing)}: joint columns of a Cartesian "
+                                  f"target choose the branch and need all {robot.n_joints} joints", line)
+    extra_q = [h for h in header if h.startswith("q") and h[1:].isdigit() and h not in joint_names]
+    if extra_q:
+        raise DataFileError(path, f"column(s) {','.join(extra_q)}: robot {robot.name} has only "
+                                  f"{robot.n_joints} joints", line)
+    names = ["x", "y", "z", *ORIENTATION_COLUMNS[convention], *(joint_names if present else [])]
+    cols = [header.index(c) for c in names]
+    rows, lines, values, problems = [], [], [], []
+    for line, r in table[1:]:
+        if len(r) != len(header):
+            raise DataFileError(path, f"expected {len(header)} cells, got {len(r)}", line)
+        rows.append(r)
+        lines.append(line)
+        try:
+            v = [float(r[c]) for c in cols]
+        except ValueError:
+            bad = next(names[i] for i, c in enumerate(cols) if not _is_number(r[c]))
+            values.append([math.nan] * len(cols))
+            problems.append(f"column {bad}: {r[header.index(bad)]!r} is not a number")
+            continue
+        values.append(v)
+        problems.append("" if all(math.isfinite(x) for x in v) else "values must be finite numbers")
+    if not rows:
+        raise DataFileError(path, "no target rows")
+    values = np.array(values, dtype=float)
+    n_o = len(ORIENTATION_COLUMNS[convention])
+    orientation_values = values[:, 3:3 + n_o]
+    usable = np.array([not p for p in problems])
+    if np.any(usable):
+        checked = orientation_problems(orientation_values[usable], convention)
+        for k, message in zip(np.flatnonzero(usable), checked):
+            problems[k] = message
+    q = values[:, 3 + n_o:] if present else None
+    return Program(header, rows, lines, q, values[:, :3], orientation_values, convention, problems)
+
+
+def _is_number(cell):
+    try:
+        float(cell)
+        return True
+    except ValueError:
+        return False
+
+
+def _frame_option(text, flag, size):
+    """Comma-separated floats of ``flag`` (``size`` of them, finite)."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != size or not all(math.isfinite(v) for v in values):
+        what = "X,Y,Z (mm)" if size == 3 else "X,Y,Z,RX,RY,RZ (mm, rotation vector in deg)"
+        raise UserError(f"{flag} {text!r}: expected {what}")
+    return values
+
+
+def _tool_and_user_frames(args):
+    """(production ToolFrame or None, user frame (R, t [mm]) or None) from the flags."""
+    from model.inverse_kinematics import ToolFrame
+    from model.orientation import frame_from_xyz_rotvec
+
+    tcp = getattr(args, "tcp", None)
+    tool_frame = getattr(args, "tool_frame", None)
+    if tcp is not None and tool_frame is not None:
+        raise UserError("--tcp and --tool-frame: give one (--tool-frame includes the TCP)")
+    production = None
+    if tool_frame is not None:
+        R, t = frame_from_xyz_rotvec(_frame_option(tool_frame, "--tool-frame", 6))
+        production = ToolFrame(R, t)
+    elif tcp is not None:
+        production = ToolFrame.at(_frame_option(tcp, "--tcp", 3))
+    user = getattr(args, "user_frame", None)
+    user = frame_from_xyz_rotvec(_frame_option(user, "--user-frame", 6)) if user is not None else None
+    return production, user
+
+
+def _fmt(v, digits=9):
+    return f"{v + 0.0:.{digits}f}"     # + 0.0: never "-0.000..."
+
+
 def run(args):
-    from .compensate import TargetError, compensate, predicted_tcp_error
+    from model.inverse_kinematics import branch_solutions
+    from model.orientation import ORIENTATION_COLUMNS, orientation_from_rotation, rotation_from_orientation
+
+    from .compensate import OK, TargetError, compensate, compensate_poses, generic_rank, predicted_tcp_error
     from .measurements import radians_message
 
     check_outputs([("-o", args.output)], [("targets file", args.targets), ("result file", args.result)])
+    output_mode = getattr(args, "output_mode", "joints")
+    keep_going = getattr(args, "keep_going", False)
+    production, user = _tool_and_user_frames(args)
     model = read_result(args.result)
     if getattr(args, "payload", None) is not None:
         model = with_payload(model, args.payload)
     robot = model.nominal
-    header, body, lines, q = read_targets(args.targets, robot)
-    radians = radians_message(q, robot, str(args.targets))
-    if radians:
-        print(f"python -m identify compensate: warning: {radians}", file=sys.stderr)
-    try:
-        result = compensate(model, q, position_only=args.position_only)
-    except TargetError as e:
-        raise DataFileError(args.targets, e.message, lines[e.row]) from None
-    error = predicted_tcp_error(model, result.q)
-    cols = {f"q{k}": k - 1 for k in range(1, robot.n_joints + 1)}
-    out_header = [h for h in header if h != "error"] + ["error"]
+    program = read_program(args.targets, robot, getattr(args, "orientation", None))
+    K = len(program.rows)
+    status = [p or OK for p in program.problems]
+    tool_nominal, _ = model.tool_frames(production)
+
+    def fail_first():
+        bad = [k for k, s in enumerate(status) if s != OK]
+        if bad and not keep_going:
+            raise DataFileError(args.targets, status[bad[0]], program.lines[bad[0]])
+
+    fail_first()
+    if not program.cartesian:
+        if user is not None:
+            raise UserError("--user-frame applies to Cartesian targets (x,y,z and orientation columns); "
+                            f"{args.targets} has joint targets")
+        radians = radians_message(program.q, robot, str(args.targets))
+        if radians:
+            print(f"{PROG}: warning: {radians}", file=sys.stderr)
+        q_nominal = program.q
+        try:
+            result = compensate(model, q_nominal, position_only=args.position_only, production_tool=production,
+                                keep_going=keep_going)
+        except TargetError as e:
+            raise DataFileError(args.targets, e.message, program.lines[e.row]) from None
+        convention = getattr(args, "orientation", None)
+        if output_mode == "cartesian" and convention is None:
+            raise UserError("--output cartesian with joint targets: choose the columns to write with "
+                            "--orientation abc|wpr|quat|rotvec")
+    else:
+        convention = program.convention
+        usable = np.array([s == OK for s in status])
+        R_target = np.tile(np.eye(3), (K, 1, 1))
+        p_target = np.zeros((K, 3))
+        R_target[usable] = rotation_from_orientation(program.orientation[usable], convention)
+        p_target[usable] = program.xyz[usable]
+        if user is not None:
+            R_user, t_user = user
+            R_target, p_target = R_user @ R_target, t_user + p_target @ R_user.T
+        # The nominal solution (what the controller would do), on the branch of the hints or of
+        # the program's continuity; a robot that cannot orient its tool is matched in position.
+        nominal_position_only = generic_rank(robot, False) < 6
+        q_nominal = np.zeros((K, robot.n_joints))
+        rows = np.flatnonzero(usable)
+        if rows.size:
+            hints = None if program.q is None else program.q[rows]
+            sol = branch_solutions(robot, tool_nominal, R_target[rows], p_target[rows], hints=hints,
+                                   position_only=nominal_position_only)
+            q_nominal[rows] = np.where(sol.converged[:, None], sol.q, 0.0)
+            for k in rows[~sol.converged]:
+                status[k] = "out of reach: the nominal robot has no solution within the joint limits"
+        fail_first()
+        try:
+            result = compensate_poses(model, R_target, p_target, q_nominal, position_only=args.position_only,
+                                      production_tool=production, keep_going=keep_going, status=status)
+        except TargetError as e:
+            raise DataFileError(args.targets, e.message, program.lines[e.row]) from None
+    ok = result.ok
+    status = result.status
+    tcp = None if production is None else production.origin
+    error = np.full(K, np.nan)
+    if np.any(ok):
+        error[ok] = predicted_tcp_error(model, result.q[ok], tcp=tcp)
+    dq_max = result.dq_max
+    _warn_large_changes(args.targets, program.lines, dq_max, ok)
+
+    # Corrected columns.
+    joint_names = [f"q{k}" for k in range(1, robot.n_joints + 1)]
+    corrected = {}
+    if output_mode == "cartesian":
+        R_F, o_F = robot.flange_pose(result.q)
+        R_out, p_out = R_F @ tool_nominal.rotation, o_F + R_F @ tool_nominal.origin
+        if user is not None:
+            R_user, t_user = user
+            R_out, p_out = R_user.T @ R_out, (p_out - t_user) @ R_user
+        angles = orientation_from_rotation(R_out, convention)
+        digits = 12 if convention == "quat" else 9
+        for i, c in enumerate("xyz"):
+            corrected[c] = [_fmt(v) for v in p_out[:, i]]
+        for i, c in enumerate(ORIENTATION_COLUMNS[convention]):
+            corrected[c] = [_fmt(v, digits) for v in angles[:, i]]
+        if program.q is not None or not program.cartesian:
+            for j, c in enumerate(joint_names):
+                corrected[c] = [_fmt(v) for v in result.q[:, j]]
+    else:
+        for j, c in enumerate(joint_names):
+            corrected[c] = [_fmt(v) for v in result.q[:, j]]
+    header = [h for h in program.header if h not in ADDED_COLUMNS]
+    out_header = header + [c for c in corrected if c not in header] + list(ADDED_COLUMNS)
+    position = {h: i for i, h in enumerate(program.header)}
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(out_header)
-    for r, qk, ek in zip(body, result.q, error):
-        cells = []
-        for h, c in zip(header, r):
-            if h == "error":
-                continue
-            cells.append(f"{qk[cols[h]]:.9f}" if h in cols else c)
-        writer.writerow(cells + [f"{ek:.6f}"])
+    for k, cells in enumerate(program.rows):
+        out = []
+        for h in out_header[:-len(ADDED_COLUMNS)]:
+            if h in corrected:
+                out.append(corrected[h][k] if ok[k] else "")
+            else:
+                out.append(cells[position[h]])
+        out += [f"{error[k]:.6f}", f"{dq_max[k]:.6f}", OK] if ok[k] else ["", "", status[k]]
+        writer.writerow(out)
+    n_failed = int(np.sum(~ok))
+    if n_failed:
+        print(f"{PROG}: warning: {args.targets}: {n_failed} of {K} target(s) could not be corrected "
+              "(see the status column; their corrected cells are empty)", file=sys.stderr)
     if args.output:
         write_text_atomic(args.output, buf.getvalue())
-        print(f"{args.output}: {len(body)} corrected target(s); predicted TCP error "
-              f"{np.min(error):.4f} to {np.max(error):.4f} mm", file=sys.stderr)
+        span = f"; predicted TCP error {np.min(error[ok]):.4f} to {np.max(error[ok]):.4f} mm" if np.any(ok) else ""
+        print(f"{args.output}: {int(np.sum(ok))} corrected target(s){span}", file=sys.stderr)
     else:
         sys.stdout.write(buf.getvalue())
     return 0
+
+
+def _warn_large_changes(path, lines, dq_max, ok, listed=5):
+    """One warning line naming the rows whose joints change by more than WARN_DQ_DEG."""
+    big = np.flatnonzero(ok & (dq_max > WARN_DQ_DEG))
+    if big.size == 0:
+        return
+    named = ", ".join(f"line {lines[k]} ({dq_max[k]:.2f} deg)" for k in big[:listed])
+    more = f" and {big.size - listed} more" if big.size > listed else ""
+    print(f"{PROG}: warning: {path}: {big.size} target(s) need a joint change above {WARN_DQ_DEG:g} deg, "
+          f"(near a singularity, or large deviations): {named}{more}; check them before running", file=sys.stderr)

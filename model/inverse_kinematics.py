@@ -194,7 +194,7 @@ def solve_pose(robot, tool, goal_R, goal_p, start, *, position_only=False, ancho
         A = task_jacobian(robot, q[idx], tool.origin, position_only, L, R_F[idx])
         if anchor is not None and position_only:
             b = e[idx] + np.einsum("kij,kj->ki", A, q[idx] - anchor[idx])
-            dq = anchor[idx] + np.einsum("kji,kj->ki", np.linalg.pinv(A, rcond=1e-12), b) - q[idx]
+            dq = anchor[idx] + np.einsum("kij,kj->ki", np.linalg.pinv(A, rcond=1e-12), b) - q[idx]
         else:
             H = np.swapaxes(A, 1, 2) @ A
             g = np.einsum("kji,kj->ki", A, e[idx])

@@ -60,12 +60,17 @@ def _zyx(z, y, x):
 
 
 def _zyx_angles(R):
-    """(z, y, x) [deg] with R = R_z(z) R_y(y) R_x(x); y in [-90, 90], x = 0 at y = +-90."""
+    """(z, y, x) [deg] with R = R_z(z) R_y(y) R_x(x); y in [-90, 90], x = 0 at y = +-90.
+
+    z from the first column (from the second one at y = +-90), then y and x from
+    :math:`R_z(z)^T R = R_y(y) R_x(x)`, so that the three are consistent near y = +-90 too.
+    """
     cos_y = np.hypot(R[:, 0, 0], R[:, 1, 0])
-    y = np.arctan2(-R[:, 2, 0], cos_y)
     locked = cos_y < 1e-12
     z = np.where(locked, np.arctan2(-R[:, 0, 1], R[:, 1, 1]), np.arctan2(R[:, 1, 0], R[:, 0, 0]))
-    x = np.where(locked, 0.0, np.arctan2(R[:, 2, 1], R[:, 2, 2]))
+    cz, sz = np.cos(z), np.sin(z)
+    y = np.arctan2(-R[:, 2, 0], cz * R[:, 0, 0] + sz * R[:, 1, 0])
+    x = np.arctan2(sz * R[:, 0, 2] - cz * R[:, 1, 2], cz * R[:, 1, 1] - sz * R[:, 0, 1])
     return z / DEG, y / DEG, x / DEG
 
 
@@ -157,13 +162,14 @@ def orientation_from_rotation(R, convention):
 
 
 def orientation_problems(values, convention):
-    """Why each orientation cannot be used as given: list of str (``""`` when it can).
+    """Why each orientation of a program cannot be used as given: list of str (``""`` when it can).
 
     A quaternion of (near) zero norm, or whose norm is not 1 within
-    :data:`QUATERNION_NORM_TOLERANCE`; angles that look like radians: every angle
-    of the row within +-2 pi and one of them beyond +-1 (degree rows that small are
-    orientations within 6.3 deg of the frame's axes, rare in a program; radian rows
-    with no angle beyond 1 rad = 57 deg pass undetected).
+    :data:`QUATERNION_NORM_TOLERANCE`. Angles that look like radians: with at
+    least two rows, every angle of every row within +-2 pi and one of them beyond
+    +-1 (the rows as a whole: a single row near the frame's axes, such as a
+    robot's home pose, is legitimately that small in degrees; a whole program in
+    radians is caught, one row pasted in radians among degree rows is not).
     """
     v = np.atleast_2d(np.asarray(values, dtype=float))
     out = [""] * v.shape[0]
@@ -175,10 +181,10 @@ def orientation_problems(values, convention):
             out[k] = f"quaternion norm {norm[k]:.6g} is not 1; normalise it"
         return out
     size = np.abs(v)
-    radians = np.all(size <= 2 * np.pi + 1e-9, axis=1) & np.any(size > 1.0, axis=1)
-    columns = ",".join(ORIENTATION_COLUMNS[convention])
-    for k in np.flatnonzero(radians):
-        out[k] = f"angles {columns} all within +-2 pi look like radians; give degrees"
+    if v.shape[0] >= 2 and size.max() <= 2 * np.pi + 1e-9 and size.max() > 1.0:
+        columns = ",".join(ORIENTATION_COLUMNS[convention])
+        out = [f"angles {columns}: every row lies within +-2 pi ({size.max():.3g}); they look like radians, "
+               "give degrees"] * v.shape[0]
     return out
 
 

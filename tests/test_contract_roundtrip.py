@@ -150,7 +150,8 @@ def test_compensated_joints_put_the_true_tcp_on_the_nominal_target(exact, kr270_
     argv = ["compensate", d / f"targets{position_only}.csv", "--result", d / "result.json", "-o", out]
     _run(identify_main, argv + (["--position-only"] if position_only else []))
     rows, qc = _read_corrected(out, 6)
-    assert list(rows[0]) == ["id", "q1", "q2", "q3", "q4", "q5", "q6", "error"]
+    # Issue 10 on purpose: the header gains dq_max and status.
+    assert list(rows[0]) == ["id", "q1", "q2", "q3", "q4", "q5", "q6", "error", "dq_max", "status"]
     assert [r["id"] for r in rows] == [f"T{i}" for i in range(1, 6)]
     nominal_points = np.array(kr270_doc["tool_points"])
     robot_doc, true_dev, true_points = document_model(truth)

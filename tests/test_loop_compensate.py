@@ -134,11 +134,15 @@ def test_cli_writes_corrected_columns_and_error(tmp_path, kr270, capsys):
     out = tmp_path / "out.csv"
     assert identify_main(["compensate", str(targets), "--result", str(result), "-o", str(out)]) == 0
     lines = out.read_text().splitlines()
-    assert lines[0] == "id,q1,q2,q3,q4,q5,q6,error"
+    # Issue 10 on purpose: the header gains dq_max (deg, against the nominal joints) and status.
+    assert lines[0] == "id,q1,q2,q3,q4,q5,q6,error,dq_max,status"
     q = np.array([[float(v) for v in line.split(",")[1:7]] for line in lines[1:]])
     assert [line.split(",")[0] for line in lines[1:]] == ["p0", "p1", "p2"]
-    assert all(float(line.split(",")[-1]) == 0.0 for line in lines[1:])   # truth: zero covariance
+    assert all(float(line.split(",")[-3]) == 0.0 for line in lines[1:])   # truth: zero covariance
+    assert all(line.split(",")[-1] == "ok" for line in lines[1:])
     np.testing.assert_allclose(_tcp(truth.true_robot(), q), _tcp(kr270, TARGETS), atol=1e-5)
+    dq_max = np.array([float(line.split(",")[-2]) for line in lines[1:]])
+    np.testing.assert_allclose(dq_max, np.max(np.abs(q - TARGETS), axis=1), atol=2e-6)
 
 
 @pytest.mark.parametrize("row, message", [
