@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from model.errors import IdentifiabilityError
+from model.identifiability import RANK_RTOL
 
 __all__ = ["RankReport", "rank_report", "require_identifiable", "describe_combination"]
 
@@ -56,7 +57,7 @@ class RankReport:
         return float(s[0] / s[-1]) if s[-1] > 0 else np.inf
 
 
-def rank_report(H, names, rtol=1e-9, N=None, refine_below=1e-4):
+def rank_report(H, names, rtol=RANK_RTOL, N=None, refine_below=1e-4):
     """Rank-revealing decomposition of the whitened Jacobian ``H`` (n_obs, n_x) by columns ``names``.
 
     ``N`` is :math:`H^T H` when already computed.
@@ -103,7 +104,7 @@ def _echelon(null_space):
     return np.linalg.solve(B[:, lead], B), lead
 
 
-def require_identifiable(H, names, n_obs, *, source="the measurements", rtol=1e-9, max_listed=4, N=None):
+def require_identifiable(H, names, n_obs, *, source="the measurements", rtol=RANK_RTOL, max_listed=4, N=None):
     """Raise :class:`IdentifiabilityError` unless ``H`` has full column rank and dof > 0.
 
     Returns the :class:`RankReport` otherwise.

@@ -17,6 +17,7 @@ from dataclasses import dataclass, fields, replace
 from types import MappingProxyType
 
 from model.errors import UserError
+from model.identifiability import RANK_RTOL
 
 __all__ = ["IdentifyOptions", "METHODS"]
 
@@ -77,7 +78,7 @@ class IdentifyOptions:
     max_iterations: int | None = None
     tolerance: float = 1e-10
     sampling: int = 0
-    rank_rtol: float = 1e-9
+    rank_rtol: float = RANK_RTOL
     condition_warning: float = 1e4
     correlation_threshold: float = 0.95
     registration_sigma: float = 1.0

@@ -70,7 +70,7 @@ def scaled_columns(H):
     return H / scale
 
 
-def column_rank_report(H, names, rtol=1e-9):
+def column_rank_report(H, names, rtol=RANK_RTOL):
     r"""Numerical column rank of ``H`` after column scaling, with the dependent combinations.
 
     Rank = number of singular values :math:`s_k > \mathrm{rtol}\, s_1` of :math:`H D^{-1}`;
@@ -140,7 +140,7 @@ def greedy_column_selection(H, order=None, rtol=1e-8):
     return kept, residuals
 
 
-def check_identifiability(robot, known=None, fix=(), n_configs=60, seed=0, rtol=1e-9, unknowns=None):
+def check_identifiability(robot, known=None, fix=(), n_configs=60, seed=0, rtol=RANK_RTOL, unknowns=None):
     """Rank of the stacked, column-scaled measurement Jacobian at the nominal geometry.
 
     ``n_configs`` configurations drawn uniformly within the joint limits
