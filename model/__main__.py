@@ -1,4 +1,5 @@
-"""``python -m model show [R] [--json]`` and ``python -m model reduce STRUCTURE.toml [-o robot.toml]``."""
+"""``python -m model show [R] [--json]``, ``python -m model reduce STRUCTURE.toml [-o robot.toml]`` and
+``python -m model import SOURCE --tool TOOL.toml [...]``."""
 
 import json
 import sys
@@ -17,6 +18,16 @@ def get_argument_parser():
     reduce = sub.add_parser("reduce", help="turn a joint-structure file into an irreducible robot file")
     reduce.add_argument("structure", help="joint-structure TOML file (robot schema without param keys)")
     reduce.add_argument("-o", "--output", default=None, help="robot TOML to write (default: stdout)")
+    imp = sub.add_parser("import", help="a URDF or DH table as a complete and irreducible robot file")
+    imp.add_argument("source", metavar="SOURCE", help="URDF file or DH table (CSV)")
+    imp.add_argument("--format", choices=["urdf", "dh"], default=None, help="default: from the file name")
+    imp.add_argument("--base", default=None, metavar="LINK", help="URDF base link (default: the root link)")
+    imp.add_argument("--flange", default=None, metavar="LINK", help="URDF flange link (default: the only leaf)")
+    imp.add_argument("--tool", default=None, metavar="TOOL.toml",
+                     help="required: tool_points and tcp (mm in the flange frame), optional workcell, test_pose, known")
+    imp.add_argument("--dh-convention", choices=["standard", "modified"], default="standard",
+                     help="DH convention (default standard)")
+    imp.add_argument("-o", "--output", default=None, help="robot TOML to write (default: stdout)")
     return parser
 
 
@@ -48,11 +59,17 @@ def _reduce(args):
         print(report, file=sys.stderr)
 
 
+def _import(args):
+    from .import_command import run
+
+    return run(args)
+
+
 def main(argv=None):
     from .cli_support import run_command
 
     args = get_argument_parser().parse_args(argv)
-    handler = {"show": _show, "reduce": _reduce}[args.command]
+    handler = {"show": _show, "reduce": _reduce, "import": _import}[args.command]
     return run_command(handler, args, "python -m model")
 
 

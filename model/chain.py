@@ -40,6 +40,9 @@ class ChainElement:
         Name of the calibration parameter carried by this element (its deviation).
     bounds : tuple (lo, hi) or None
         Bounds on that parameter's deviation [mm or deg].
+    source : str or None
+        Where the element came from in an imported robot: the URDF joint whose
+        ``<origin>`` (or motion) it is part of, or the DH row (SPEC, Robot import).
     """
 
     transform: str
@@ -49,6 +52,7 @@ class ChainElement:
     limits: tuple[float, float] | None = None
     param: str | None = None
     bounds: tuple[float, float] | None = None
+    source: str | None = None
 
     @property
     def kind(self):

@@ -5,6 +5,7 @@ Jacobians with respect to the parameters and the joints, all vectorized over
 K configurations. Units at this boundary: mm and deg.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -38,6 +39,13 @@ class Robot:
     nongeometric : NonGeometricModel or None
         Gravity compliance and harmonic joint terms (:mod:`model.nongeometric`);
         their coefficients follow the geometric parameters in model order.
+    imported : dict or None
+        Where an imported robot came from (``python -m model import``):
+        ``format`` (``"urdf"`` or ``"dh"``), ``file``, and for a URDF ``base``
+        and ``flange`` link names; None for a hand-written file.
+    reduced_for_points : int or None
+        Number of tool points for which the parameter set was reduced (the
+        irreducible set depends on it); the file's ``tool_points`` must have as many.
     """
 
     name: str
@@ -50,6 +58,8 @@ class Robot:
     known: tuple = ()
     source: str = "<robot>"
     nongeometric: object = None
+    imported: dict | None = None
+    reduced_for_points: int | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     #: Configurations evaluated together: enough to amortise Python's overhead,
@@ -182,8 +192,7 @@ class Robot:
         chain = list(self.chain)
         for k, i in enumerate(self._cache["param_elements"]):
             e = chain[i]
-            chain[i] = ChainElement(e.transform, e.value + d[k], e.joint, e.direction,
-                                    e.limits, e.param, e.bounds)
+            chain[i] = dataclasses.replace(e, value=e.value + d[k])
         ng = self.nongeometric
         if ng is not None:   # the torques keep their nominal geometry (model.nongeometric)
             ng = ng.with_values(ng.nominal + d[self._cache["n_geometric"]:])
@@ -204,6 +213,7 @@ class Robot:
                       tool_points=self.tool_points, tcp=self.tcp, test_pose=self.test_pose,
                       workcell=self.workcell, known=self.known, source=self.source,
                       nongeometric=self.nongeometric)
+        fields.update(imported=self.imported, reduced_for_points=self.reduced_for_points)
         fields.update(changes)
         return Robot(**fields)
 

@@ -19,9 +19,13 @@ BUILT_IN_ROBOTS = ("kr270", "planar2r")
 _TOP_KEYS = {
     "schema_version", "name", "description", "known", "tool_points", "tcp",
     "test_pose", "workcell", "chain", "nongeometric",
+    "imported", "reduced_for_points",
 }
 _NONGEOMETRIC_KEYS = {"gravity", "harmonics", "masses", "payload", "gravity_direction", "values", "bounds"}
-_ELEMENT_KEYS = {"T", "value", "joint", "direction", "limits", "param", "bounds"}
+_ELEMENT_KEYS = {"T", "value", "joint", "direction", "limits", "param", "bounds", "source"}
+#: ``imported`` table: key -> allowed values (None: any non-empty string).
+_IMPORTED_KEYS = {"format": ("urdf", "dh"), "file": None, "base": None, "flange": None,
+                  "convention": ("standard", "modified")}
 _KNOWN_GROUPS = ("base", "tool")
 
 
@@ -129,7 +133,10 @@ def _element(source, i, raw):
         if param is None:
             raise RobotFileError(source, f"{key}.bounds", "bounds need a param on the same element")
         bounds = _interval(source, f"{key}.bounds", raw["bounds"], strict=False)
-    return ChainElement(transform, value, joint, direction, limits, param, bounds)
+    origin = raw.get("source")
+    if origin is not None and (not isinstance(origin, str) or not origin):
+        raise RobotFileError(source, f"{key}.source", f"expected the name of the URDF joint or DH row, got {origin!r}")
+    return ChainElement(transform, value, joint, direction, limits, param, bounds, origin)
 
 
 def robot_from_dict(document, source="<robot>"):
@@ -206,10 +213,11 @@ def robot_from_dict(document, source="<robot>"):
     nongeometric = None
     if "nongeometric" in document:
         nongeometric = _nongeometric(source, document["nongeometric"], tuple(chain), n_joints)
+    imported, reduced_for_points = _import_keys(source, document, len(tool_points))
     robot = Robot(
         name=name, description=description, chain=tuple(chain), tool_points=tool_points,
         tcp=tcp, test_pose=test_pose, workcell=workcell, known=tuple(known), source=source,
-        nongeometric=nongeometric,
+        nongeometric=nongeometric, imported=imported, reduced_for_points=reduced_for_points,
     )
     clash = set(robot.geometric_parameter_names) & set(robot.nongeometric_parameter_names)
     if clash:
@@ -326,6 +334,33 @@ def nongeometric_to_dict(ng):
     return out
 
 
+def _import_keys(source, document, n_points):
+    """``imported`` (where an imported robot came from) and ``reduced_for_points`` (the
+    number of tool points its parameter set is irreducible for), validated."""
+    imported = document.get("imported")
+    if imported is not None:
+        if not isinstance(imported, dict) or "format" not in imported or "file" not in imported:
+            raise RobotFileError(source, "imported", "expected { format = \"urdf\" or \"dh\", file = \"...\", ... }")
+        for k, v in imported.items():
+            if k not in _IMPORTED_KEYS:
+                raise RobotFileError(source, f"imported.{k}", f"unknown key; allowed: {', '.join(_IMPORTED_KEYS)}")
+            allowed = _IMPORTED_KEYS[k]
+            if not isinstance(v, str) or not v or (allowed is not None and v not in allowed):
+                what = " or ".join(allowed) if allowed else "a non-empty string"
+                raise RobotFileError(source, f"imported.{k}", f"expected {what}, got {v!r}")
+        imported = dict(imported)
+    count = document.get("reduced_for_points")
+    if count is not None:
+        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+            raise RobotFileError(source, "reduced_for_points", f"expected a number of tool points >= 1, got {count!r}")
+        if count != n_points:
+            raise RobotFileError(source, "tool_points",
+                                 f"{n_points} tool point(s), but the parameters were reduced for {count} "
+                                 f"(reduced_for_points): the irreducible set depends on the number of points; "
+                                 f"import or reduce the robot again with this tool")
+    return imported, count
+
+
 def robot_to_dict(robot):
     """The robot as a TOML/JSON-ready document following SPEC's schema."""
     chain = []
@@ -342,6 +377,8 @@ def robot_to_dict(robot):
             item["param"] = e.param
         if e.bounds is not None:
             item["bounds"] = [float(v) for v in e.bounds]
+        if e.source is not None:
+            item["source"] = e.source
         chain.append(item)
     document = {
         "schema_version": 1,
@@ -356,6 +393,10 @@ def robot_to_dict(robot):
     if robot.workcell is not None:
         document["workcell"] = {"min": [float(v) for v in robot.workcell[0]],
                                 "max": [float(v) for v in robot.workcell[1]]}
+    if robot.reduced_for_points is not None:
+        document["reduced_for_points"] = int(robot.reduced_for_points)
+    if robot.imported is not None:
+        document["imported"] = dict(robot.imported)
     document["chain"] = chain
     if robot.nongeometric is not None:
         document["nongeometric"] = nongeometric_to_dict(robot.nongeometric)

@@ -5,7 +5,36 @@ Angles are in radians inside these helpers; callers convert from degrees.
 
 import numpy as np
 
-__all__ = ["skew", "rotation_from_vector", "vector_from_rotation"]
+__all__ = ["skew", "rotation_from_vector", "vector_from_rotation", "rotation_from_rpy", "rpy_from_rotation"]
+
+
+def rotation_from_rpy(rpy):
+    r"""Fixed-axis roll, pitch, yaw (URDF's ``rpy``): :math:`R = R_z(y)\,R_y(p)\,R_x(r)`.
+
+    rpy : array, shape (3,), [rad]  ->  R : array, shape (3, 3)
+    """
+    r, p, y = (float(v) for v in rpy)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def rpy_from_rotation(R, gimbal_tolerance=1e-12):
+    r"""Roll, pitch, yaw of ``R`` with :math:`R = R_z(y)\,R_y(p)\,R_x(r)` (inverse of
+    :func:`rotation_from_rpy`), pitch in [-pi/2, pi/2].
+
+    At pitch = ±pi/2 (``cos p`` below ``gimbal_tolerance``) only y -/+ r is
+    determined; r = 0 is taken.
+
+    R : array, shape (3, 3)  ->  array, shape (3,), [rad]
+    """
+    R = np.asarray(R, dtype=float)
+    cp = np.hypot(R[0, 0], R[1, 0])
+    p = np.arctan2(-R[2, 0], cp)
+    if cp < gimbal_tolerance:
+        return np.array([0.0, p, np.arctan2(-R[0, 1], R[1, 1])])
+    return np.array([np.arctan2(R[2, 1], R[2, 2]), p, np.arctan2(R[1, 0], R[0, 0])])
 
 
 def skew(v):
