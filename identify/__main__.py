@@ -1,10 +1,11 @@
-"""``python -m identify MEAS.csv ...`` and ``python -m identify compensate TARGETS.csv ...`` (SPEC)."""
+"""``python -m identify MEAS.csv ...``, ``python -m identify compensate TARGETS.csv ...`` and
+``python -m identify export result.json ...`` (SPEC)."""
 
 import sys
 
 from model.cli_support import OneLineArgumentParser
 
-__all__ = ["get_argument_parser", "get_compensate_parser", "main"]
+__all__ = ["get_argument_parser", "get_compensate_parser", "get_export_parser", "main"]
 
 
 def get_argument_parser():
@@ -55,6 +56,20 @@ def get_compensate_parser():
     return p
 
 
+def get_export_parser():
+    p = OneLineArgumentParser(prog="python -m identify export",
+                              description="The calibrated robot as a robot TOML file or as the source URDF "
+                                          "with calibrated joint origins.")
+    p.add_argument("result", metavar="result.json")
+    p.add_argument("--format", required=True, choices=["toml", "urdf"])
+    p.add_argument("--urdf", default=None, metavar="SOURCE.urdf",
+                   help="the URDF to edit (default: the one recorded at import)")
+    p.add_argument("--tracker-to-base", default=None, metavar="FILE",
+                   help="also write the identified station transform(s) (TOML)")
+    p.add_argument("-o", "--output", required=True, metavar="FILE")
+    return p
+
+
 def main(argv=None):
     from model.cli_support import run_command
 
@@ -63,6 +78,10 @@ def main(argv=None):
         args = get_compensate_parser().parse_args(argv[1:])
         from .compensate_command import run
         return run_command(run, args, "python -m identify compensate")
+    if argv and argv[0] == "export":
+        args = get_export_parser().parse_args(argv[1:])
+        from .export_command import run
+        return run_command(run, args, "python -m identify export")
     args = get_argument_parser().parse_args(argv)
     args.argv = argv                        # the command line, for the reports' provenance
     from .identify_command import run

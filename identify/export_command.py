@@ -1,0 +1,113 @@
+"""``python -m identify export result.json --format toml|urdf [--urdf SOURCE.urdf]
+[--tracker-to-base FILE] -o FILE`` (SPEC, Robot import and export)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from model.errors import DataFileError, SolverError, UserError
+
+__all__ = ["run", "read_result_document"]
+
+
+def read_result_document(path):
+    """The parsed result.json (or truth.json)."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataFileError(path, "no such result file; run python -m identify first")
+    try:
+        return json.loads(path.read_text(encoding="utf-8-sig"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DataFileError(path, f"not a readable JSON result ({e})") from None
+
+
+def _same_file(a, b):
+    try:
+        return Path(a).resolve() == Path(b).resolve()
+    except OSError:
+        return False
+
+
+def _fmt(values):
+    return "[" + ", ".join(f"{v:.4f}" for v in values) + "]"
+
+
+def _absorbed(model, document, tracker_file):
+    """Lines saying what the base and the tool absorbed (they are not part of a URDF)."""
+    robot = model.nominal
+    joints = robot.joint_elements
+    lines = []
+    first = "" if joints[0].param else f" and joint 1's offset (dq1 is no parameter of the model)"
+    stations = document.get("stations", [])
+    for s in stations:
+        lines.append(f"base: not in the URDF; station {s['id']} absorbs the base pose{first}: base_to_tracker "
+                     f"translation {_fmt(s['translation'])} mm, rotation {_fmt(s['rotation'])} deg"
+                     + (f" (written to {tracker_file})" if tracker_file else " (--tracker-to-base FILE writes it)"))
+    n = robot.n_joints
+    last = "" if joints[-1].param else f" and joint {n}'s offset (dq{n} is no parameter of the model)"
+    moved = np.linalg.norm(model.tool_points - robot.tool_points, axis=1)
+    lines.append(f"tool: not in the URDF; the identified tool points absorb the flange-to-tool transform{last}: "
+                 f"moved by up to {np.max(moved):.4f} mm, TCP {_fmt(model.tcp)} mm in the flange frame "
+                 f"(export --format toml keeps them)")
+    return lines
+
+
+def run(args):
+    from model.cli_support import write_files_atomic
+
+    from .compensate import model_from_result
+    from .export import calibrated_toml, calibrated_urdf, station_toml
+
+    inputs = [args.result] + ([args.urdf] if args.urdf else [])
+    for flag, out in (("-o", args.output), ("--tracker-to-base", args.tracker_to_base)):
+        if out and any(_same_file(out, i) for i in inputs):
+            raise UserError(f"{flag} {out}: would overwrite an input file; name another output file")
+    if args.tracker_to_base and _same_file(args.tracker_to_base, args.output):
+        raise UserError(f"--tracker-to-base {args.tracker_to_base}: the same file as -o; name another")
+    document = read_result_document(args.result)
+    robot_document = document.get("robot") if isinstance(document, dict) else None
+    if args.format == "urdf" and isinstance(robot_document, dict) and "nongeometric" in robot_document:
+        raise UserError(f"{args.result}: the model has non-geometric terms (robot.nongeometric: gravity "
+                        f"compliance, joint harmonics), which have no URDF form; export --format toml keeps them")
+    model = model_from_result(document, str(args.result))
+    files, report = [], []
+    if args.format == "toml":
+        files.append((args.output, calibrated_toml(model, str(args.result))))
+        report.append(f"wrote {args.output}: robot {model.nominal.name}_calibrated, the identified values as "
+                      f"nominal ones (bounds shifted with them), tool points and TCP as identified")
+    else:
+        urdf = args.urdf
+        imported = model.nominal.imported or {}
+        if urdf is None:
+            if imported.get("format") != "urdf":
+                raise UserError(f"{args.result}: the robot was not imported from a URDF "
+                                f"({'imported from a ' + imported['format'].upper() + ' table' if imported else 'a hand-written robot file'}); "
+                                f"give --urdf SOURCE.urdf")
+            urdf = imported["file"]
+            if not Path(urdf).is_file():
+                raise UserError(f"{args.result}: the URDF recorded at import, {urdf}, does not exist; give "
+                                f"--urdf SOURCE.urdf")
+        if _same_file(args.output, urdf):
+            raise UserError(f"-o {args.output}: would overwrite the source URDF; name another output file")
+        try:
+            export = calibrated_urdf(model, urdf)
+        except SolverError as e:
+            raise UserError(f"{urdf}: {e}") from None
+        try:
+            text = export.text.decode("utf-8")
+        except UnicodeDecodeError:
+            raise UserError(f"{urdf}: not UTF-8 text") from None
+        files.append((args.output, text))
+        folded = (", joint offsets " + " ".join(export.offsets_folded) + " folded into them"
+                  if export.offsets_folded else "")
+        report.append(f"wrote {args.output}: calibrated <origin> of {len(export.changed)} joint(s) "
+                      f"({', '.join(export.changed) or 'none'}){folded}; every other byte of {urdf} kept")
+        report.append(f"check: read back with yourdfpy, its flange is within {export.flange_error:.2g} mm of the "
+                      f"identified robot's at 20 configurations")
+        report += _absorbed(model, document, args.tracker_to_base)
+    if args.tracker_to_base:
+        files.append((args.tracker_to_base, station_toml(document.get("stations", []), str(args.result))))
+    write_files_atomic(files)
+    print("\n".join(report))
+    return 0

@@ -1,0 +1,172 @@
+"""``python -m identify export``: the calibrated robot as a robot TOML file and as the source URDF.
+
+References: yourdfpy reading the written URDF (its own forward kinematics), and
+the identified robot of result.json (nominal + deviations, estimated tool
+points). The URDF text outside the rewritten ``<origin>`` attributes must be
+the source's byte for byte.
+"""
+
+import json
+import re
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import model
+from doe.__main__ import main as doe_main
+from identify.__main__ import main as identify_main
+from identify.compensate import model_from_result
+from model.__main__ import main as model_main
+from model.identifiability import random_configurations
+
+EXAMPLES = resources.files("model.examples")
+URDF = Path(str(EXAMPLES.joinpath("ur5.urdf")))
+DH = Path(str(EXAMPLES.joinpath("ur5_dh.csv")))
+TOOL = Path(str(EXAMPLES.joinpath("ur5_tool.toml")))
+
+
+def _run(main, argv):
+    status = main([str(a) for a in argv])
+    assert status == 0, f"{argv} -> {status}"
+
+
+def _plan(path, robot, n, seed):
+    q = random_configurations(robot, n, np.random.default_rng(seed))
+    lines = ["pose," + ",".join(f"q{k + 1}" for k in range(robot.n_joints)) + ",repeats"]
+    lines += [f"{i + 1}," + ",".join(f"{v:.6f}" for v in qk) + ",1" for i, qk in enumerate(q)]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    """UR-type arm imported from the example URDF, simulated with deviations of 0.5 mm / 0.1 deg
+    (bounded px2 to check the shift), identified, exported to URDF and TOML."""
+    d = tmp_path_factory.mktemp("export")
+    _run(model_main, ["import", URDF, "--tool", TOOL, "-o", d / "ur5.toml"])
+    text = (d / "ur5.toml").read_text().replace('param = "px2",', 'param = "px2", bounds = [-5.0, 5.0],')
+    (d / "ur5.toml").write_text(text)
+    robot = model.load_robot(d / "ur5.toml")
+    _run(doe_main, ["simulate", _plan(d / "plan.csv", robot, 30, 1), "--robot", d / "ur5.toml",
+                    "-o", d / "meas.csv", "--truth", d / "truth.json", "--deviation-std", "0.5,0.1",
+                    "--sigma", "0.001", "--seed", "2"])
+    _run(identify_main, [d / "meas.csv", "--robot", d / "ur5.toml", "-o", d / "result.json"])
+    _run(identify_main, ["export", d / "result.json", "--format", "urdf", "-o", d / "calibrated.urdf",
+                         "--tracker-to-base", d / "station.toml"])
+    _run(identify_main, ["export", d / "result.json", "--format", "toml", "-o", d / "calibrated.toml"])
+    document = json.loads((d / "result.json").read_text())
+    return d, model_from_result(document, "result.json"), document
+
+
+def test_exported_urdf_read_by_yourdfpy_has_the_identified_flange(calibrated):
+    import yourdfpy
+
+    d, result, _ = calibrated
+    identified = result.identified_robot()
+    assert np.max(np.abs(result.deviations)) > 0.05            # a real calibration, not the nominal robot
+    urdf = yourdfpy.URDF.load(str(d / "calibrated.urdf"), build_scene_graph=True, load_meshes=False)
+    q = random_configurations(identified, 100, np.random.default_rng(7))
+    R, o = identified.flange_pose(q)
+    names = urdf.actuated_joint_names
+    worst = 0.0
+    for qk, Rk, ok in zip(q, R, o):
+        urdf.update_cfg(dict(zip(names, np.radians(qk))))
+        T = urdf.get_transform("tool0", "base_link")
+        worst = max(worst, np.linalg.norm(T[:3, 3] * 1000.0 - ok), 1000.0 * np.max(np.abs(T[:3, :3] - Rk)))
+    assert worst < 1e-6, worst
+    # ... while the source URDF's flange misses it by the calibration itself.
+    source = yourdfpy.URDF.load(str(URDF), build_scene_graph=True, load_meshes=False)
+    source.update_cfg(dict(zip(names, np.radians(q[0]))))
+    assert np.linalg.norm(source.get_transform("tool0", "base_link")[:3, 3] * 1000.0 - o[0]) > 0.1
+
+
+def test_exported_urdf_keeps_every_byte_outside_the_origins(calibrated):
+    d, _, _ = calibrated
+    source, written = URDF.read_bytes(), (d / "calibrated.urdf").read_bytes()
+    assert source != written
+    origin = re.compile(rb"<origin [^>]*/>")
+    assert origin.sub(b"", source) == origin.sub(b"", written)
+    assert len(origin.findall(source)) == len(origin.findall(written))
+    # Joint offsets are folded into the origins: no <calibration> tags.
+    assert b"<calibration" not in written
+
+
+def test_station_file_holds_the_identified_station_both_ways(calibrated):
+    d, _, document = calibrated
+    station = tomllib.loads((d / "station.toml").read_text())["station"][0]
+    expected = document["stations"][0]
+    assert station["id"] == expected["id"]
+    np.testing.assert_allclose(station["base_to_tracker"]["translation"], expected["translation"], atol=1e-9)
+    t, r = np.array(expected["translation"]), np.radians(expected["rotation"])
+    R = model.rotations.rotation_from_vector(r)
+    np.testing.assert_allclose(station["tracker_to_base"]["translation"], -R.T @ t, atol=1e-9)
+
+
+def test_exported_toml_loads_as_the_identified_robot(calibrated):
+    d, result, _ = calibrated
+    identified = result.identified_robot()
+    loaded = model.load_robot(d / "calibrated.toml")
+    assert loaded.name == "ur5_example_calibrated"
+    assert loaded.parameter_names == identified.parameter_names
+    np.testing.assert_array_equal(loaded.tool_points, result.tool_points)
+    np.testing.assert_allclose(loaded.tcp, result.tcp, atol=1e-12)
+    q = random_configurations(identified, 100, np.random.default_rng(8))
+    np.testing.assert_allclose(loaded.positions(q), identified.positions(q), rtol=0, atol=1e-9)
+    R1, o1 = loaded.flange_pose(q)
+    R2, o2 = identified.flange_pose(q)
+    np.testing.assert_allclose(o1, o2, rtol=0, atol=1e-9)
+    # Bounds shifted: the same absolute interval of px2.
+    dev = result.deviations[result.nominal.parameter_index("px2")]
+    lo, hi = loaded.parameter_bounds["px2"]
+    assert lo == pytest.approx(-5.0 - dev, abs=1e-12) and hi == pytest.approx(5.0 - dev, abs=1e-12)
+    assert loaded.imported == result.nominal.imported                # it can be exported to URDF again
+
+
+def test_urdf_export_refuses_nongeometric_terms_and_robots_not_from_a_urdf(calibrated, tmp_path, capsys):
+    d, _, document = calibrated
+    nongeo = dict(document, robot=dict(document["robot"], nongeometric={"gravity": [2, 3]}))
+    (tmp_path / "nongeo.json").write_text(json.dumps(nongeo))
+    out = tmp_path / "x.urdf"
+    assert identify_main(["export", str(tmp_path / "nongeo.json"), "--format", "urdf", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "non-geometric" in err and err.count("\n") == 1 and not out.exists()
+    handwritten = dict(document, robot={k: v for k, v in document["robot"].items() if k != "imported"})
+    (tmp_path / "hand.json").write_text(json.dumps(handwritten))
+    assert identify_main(["export", str(tmp_path / "hand.json"), "--format", "urdf", "-o", str(out)]) == 2
+    assert "give --urdf SOURCE.urdf" in capsys.readouterr().err and not out.exists()
+    # Another URDF (other joints) is refused, not silently mis-edited.
+    other = tmp_path / "other.urdf"
+    other.write_text(URDF.read_text().replace("elbow_joint", "knee_joint"))
+    assert identify_main(["export", str(d / "result.json"), "--format", "urdf", "--urdf", str(other),
+                          "-o", str(out)]) == 2
+    assert "not the robot's" in capsys.readouterr().err and not out.exists()
+    assert identify_main(["export", str(d / "result.json"), "--format", "urdf", "--urdf", str(other),
+                          "-o", str(other)]) == 2
+    assert "overwrite" in capsys.readouterr().err
+
+
+def test_whole_loop_on_an_imported_dh_robot_from_the_command_line(tmp_path):
+    """import -> design -> simulate -> identify -> compensate -> export, every step a command."""
+    d = tmp_path
+    _run(model_main, ["import", DH, "--tool", TOOL, "-o", d / "ur5.toml"])
+    _run(doe_main, ["design", "--robot", d / "ur5.toml", "--candidates", "60", "--measurements", "20",
+                    "--poses", "10", "-o", d / "plan.csv"])
+    _run(doe_main, ["simulate", d / "plan.csv", "--robot", d / "ur5.toml", "-o", d / "meas.csv",
+                    "--truth", d / "truth.json", "--seed", "4"])
+    _run(identify_main, [d / "meas.csv", "--robot", d / "ur5.toml", "-o", d / "result.json"])
+    (d / "targets.csv").write_text("q1,q2,q3,q4,q5,q6\n10,-60,80,-110,-80,30\n-40,-120,60,-30,70,100\n")
+    _run(identify_main, ["compensate", d / "targets.csv", "--result", d / "result.json", "-o", d / "out.csv"])
+    _run(identify_main, ["export", d / "result.json", "--format", "toml", "-o", d / "calibrated.toml"])
+    truth = model_from_result(json.loads((d / "truth.json").read_text()), "truth.json").identified_robot()
+    nominal = model.load_robot(d / "ur5.toml")
+    rows = (d / "out.csv").read_text().splitlines()[1:]
+    q = np.array([[float(v) for v in r.split(",")[:6]] for r in rows])
+    targets = np.array([[10, -60, 80, -110, -80, 30], [-40, -120, 60, -30, 70, 100]], float)
+    tcp_true = truth.positions(q, points=truth.tcp[None, :])[:, 0]
+    tcp_nominal = nominal.positions(targets, points=nominal.tcp[None, :])[:, 0]
+    # sigma 0.01 mm: the compensated true TCP lands within a few hundredths of a mm of the target.
+    assert np.max(np.linalg.norm(tcp_true - tcp_nominal, axis=1)) < 0.1
+    assert model.load_robot(d / "calibrated.toml").name == "ur5_dh_calibrated"
