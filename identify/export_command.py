@@ -22,13 +22,6 @@ def read_result_document(path):
         raise DataFileError(path, f"not a readable JSON result ({e})") from None
 
 
-def _same_file(a, b):
-    try:
-        return Path(a).resolve() == Path(b).resolve()
-    except OSError:
-        return False
-
-
 def _fmt(values):
     return "[" + ", ".join(f"{v:.4f}" for v in values) + "]"
 
@@ -54,17 +47,13 @@ def _absorbed(model, document, tracker_file):
 
 
 def run(args):
-    from model.cli_support import write_files_atomic
+    from model.cli_support import check_outputs, write_files_atomic
 
     from .compensate import model_from_result
     from .export import calibrated_toml, calibrated_urdf, station_toml
 
-    inputs = [args.result] + ([args.urdf] if args.urdf else [])
-    for flag, out in (("-o", args.output), ("--tracker-to-base", args.tracker_to_base)):
-        if out and any(_same_file(out, i) for i in inputs):
-            raise UserError(f"{flag} {out}: would overwrite an input file; name another output file")
-    if args.tracker_to_base and _same_file(args.tracker_to_base, args.output):
-        raise UserError(f"--tracker-to-base {args.tracker_to_base}: the same file as -o; name another")
+    check_outputs([("-o", args.output), ("--tracker-to-base", args.tracker_to_base)],
+                  [("result file", args.result), ("source URDF", args.urdf)])
     document = read_result_document(args.result)
     robot_document = document.get("robot") if isinstance(document, dict) else None
     if args.format == "urdf" and isinstance(robot_document, dict) and "nongeometric" in robot_document:
@@ -88,8 +77,8 @@ def run(args):
             if not Path(urdf).is_file():
                 raise UserError(f"{args.result}: the URDF recorded at import, {urdf}, does not exist; give "
                                 f"--urdf SOURCE.urdf")
-        if _same_file(args.output, urdf):
-            raise UserError(f"-o {args.output}: would overwrite the source URDF; name another output file")
+        check_outputs([("-o", args.output), ("--tracker-to-base", args.tracker_to_base)],
+                      [("source URDF", urdf)])
         try:
             export = calibrated_urdf(model, urdf)
         except SolverError as e:

@@ -128,12 +128,13 @@ def parameter_sources(robot):
 def run(args):
     import sys
 
-    from .cli_support import write_text_atomic
+    from .cli_support import check_outputs, write_text_atomic
     from .robot_file import dump_robot_toml
 
     if args.tool is None:
         raise UserError("--tool TOOL.toml is required: the complete and irreducible parameters depend on the "
                         "number of tool points (tool_points, tcp in the flange frame, mm)")
+    check_outputs([("-o", args.output)], [("source file", args.source), ("tool file", args.tool)])
     reduction = import_robot(args.source, args.tool, format=args.format, base=args.base, flange=args.flange,
                              convention=args.dh_convention)
     robot = reduction.robot

@@ -145,7 +145,7 @@ def test_urdf_export_refuses_nongeometric_terms_and_robots_not_from_a_urdf(calib
     assert "not the robot's" in capsys.readouterr().err and not out.exists()
     assert identify_main(["export", str(d / "result.json"), "--format", "urdf", "--urdf", str(other),
                           "-o", str(other)]) == 2
-    assert "overwrite" in capsys.readouterr().err
+    assert "is the source URDF being read" in capsys.readouterr().err
 
 
 def test_whole_loop_on_an_imported_dh_robot_from_the_command_line(tmp_path):
