@@ -170,3 +170,61 @@ def test_whole_loop_on_an_imported_dh_robot_from_the_command_line(tmp_path):
     # sigma 0.01 mm: the compensated true TCP lands within a few hundredths of a mm of the target.
     assert np.max(np.linalg.norm(tcp_true - tcp_nominal, axis=1)) < 0.1
     assert model.load_robot(d / "calibrated.toml").name == "ur5_dh_calibrated"
+
+
+ODD = """<?xml version="1.0"?>
+<robot name="odd">
+  <!-- tilted and negative axes, a prismatic joint, a joint without <origin>, fixed joints between -->
+  <link name="base"/><link name="l1"/><link name="l2"/><link name="l2b"/><link name="l3"/><link name="l4"/>
+  <link name="tip"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <origin xyz="0 0 0.4" rpy="0 0 0.5"/><axis xyz="0.3 -0.2 0.9327379053"/>
+    <limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0.05 0.1 0" rpy="-0.4 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-0.3" upper="0.5" effort="1" velocity="1"/></joint>
+  <joint name="between" type="fixed"><parent link="l2"/><child link="l2b"/>
+    <origin xyz="0 0.02 0.03" rpy="0.3 -0.2 0.1"/></joint>
+  <joint name="j3" type="revolute"><parent link="l2b"/><child link="l3"/>
+    <axis xyz="-1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="j4" type="continuous"><parent link="l3"/><child link="l4"/>
+    <origin xyz="0 0.25 0.01"/><axis xyz="0.6 0.8 0"/></joint>
+  <joint name="j5" type="revolute"><parent link="l4"/><child link="tip"/>
+    <origin xyz="0.1 0 0.1" rpy="0 1.2 0"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+</robot>
+"""
+
+
+def test_urdf_export_with_tilted_prismatic_and_missing_origins_follows_the_identified_robot(tmp_path):
+    """Library level (no identification): random deviations of every parameter and random tool points."""
+    import yourdfpy
+
+    from identify.compensate import CalibratedModel
+    from identify.export import calibrated_urdf
+    from model.import_command import import_robot
+
+    source = tmp_path / "odd.urdf"
+    source.write_text(ODD)
+    tool = tmp_path / "tool.toml"
+    tool.write_text("tool_points = [[10.0, 0.0, 0.0], [0.0, 20.0, 0.0], [0.0, 0.0, 30.0]]\n")
+    robot = import_robot(source, tool).robot
+    rng = np.random.default_rng(9)
+    deviations = rng.normal(scale=0.5, size=len(robot.parameter_names))
+    calibrated = CalibratedModel(robot, deviations, robot.tool_points + rng.normal(size=(3, 3)))
+    export = calibrated_urdf(calibrated, source)
+    assert "j3" in export.changed and export.flange_error < 1e-6
+    written = tmp_path / "written.urdf"
+    written.write_bytes(export.text)
+    urdf = yourdfpy.URDF.load(str(written), build_scene_graph=True, load_meshes=False)
+    identified = calibrated.identified_robot()
+    q = random_configurations(identified, 100, np.random.default_rng(10))
+    R, o = identified.flange_pose(q)
+    worst = 0.0
+    for qk, Rk, ok in zip(q, R, o):
+        cfg = dict(zip(urdf.actuated_joint_names, [np.radians(qk[0]), qk[1] / 1000.0, *np.radians(qk[2:])]))
+        urdf.update_cfg(cfg)
+        T = urdf.get_transform("tip", "base")
+        worst = max(worst, np.linalg.norm(T[:3, 3] * 1000.0 - ok), 1000.0 * np.max(np.abs(T[:3, :3] - Rk)))
+    assert worst < 1e-6, worst
+    assert b"<!-- tilted and negative axes" in export.text
