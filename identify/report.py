@@ -152,7 +152,9 @@ def format_tables(result, robot=None, *, validation=None):
     head = (f"Robot parameters: deviation from nominal, 95 % interval half-width "
             f"(Student t, {result.dof} dof)")
     lines.append(head)
-    cols = f"{'parameter':<10} {'unit':<4} {'nominal':>10} {'deviation':>10} {'ci95 (cov)':>11}"
+    w = max([4] + [len(unit) for unit in robot.parameter_units])
+    removed = dict(u.removed)
+    cols = f"{'parameter':<10} {'unit':<{w}} {'nominal':>10} {'deviation':>10} {'ci95 (cov)':>11}"
     if sampling is not None:
         cols += f" {'ci95 (sampling)':>16}"
     lines.append(cols)
@@ -161,13 +163,14 @@ def format_tables(result, robot=None, *, validation=None):
         if name in index:
             k = index[name]
             half = (result.ci95[k, 1] - result.ci95[k, 0]) / 2.0
-            row = f"{name:<10} {unit:<4} {nominal:10.3f} {dev:+10.4f}    +-{half:7.4f}"
+            row = f"{name:<10} {unit:<{w}} {nominal:10.3f} {dev:+10.4f}    +-{half:7.4f}"
             if sampling is not None:
                 row += f"         +-{sampling.half_width[k]:7.4f}"
             if name in result.at_bound:
                 row += "  (at bound)"
         else:
-            row = f"{name:<10} {unit:<4} {nominal:10.3f} {dev:+10.4f}    (fixed at nominal)"
+            held = f"(removed: {removed[name]})" if name in removed else "(fixed at nominal)"
+            row = f"{name:<10} {unit:<{w}} {nominal:10.3f} {dev:+10.4f}    {held}"
         lines.append(row)
 
     lines.append("")
