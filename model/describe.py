@@ -8,8 +8,17 @@ __all__ = ["describe_robot", "format_description"]
 
 def describe_robot(robot):
     """JSON-ready description of ``robot`` (mm and deg)."""
+    from .unknowns import Unknowns
+
     bounds = robot.parameter_bounds
     check = check_identifiability(robot)
+    ng = robot.nongeometric
+    nongeometric = None
+    if ng is not None:
+        nongeometric = {"gravity_joints": list(ng.gravity_joints),
+                        "harmonics": [list(h) for h in ng.harmonics],
+                        "torques": "lumped unit mass at the wrist" if ng.lumped else "link masses and payload",
+                        "removed": [{"name": n, "reason": r} for n, r in Unknowns.build(robot).removed]}
     return {
         "name": robot.name,
         "description": robot.description,
@@ -29,6 +38,7 @@ def describe_robot(robot):
         "test_pose": None if robot.test_pose is None else [float(v) for v in robot.test_pose],
         "workcell": robot_to_dict(robot).get("workcell"),
         "known": list(robot.known),
+        "nongeometric": nongeometric,
         "identifiability": {
             "unknowns": len(check.names),
             "rank": check.rank,
@@ -61,5 +71,12 @@ def format_description(info):
     if info["workcell"] is not None:
         lines.append(f"work cell [mm]: min {info['workcell']['min']}, max {info['workcell']['max']}")
     lines.append("known groups: " + (", ".join(info["known"]) or "none"))
+    ng = info.get("nongeometric")
+    if ng is not None:
+        gravity = ", ".join(map(str, ng["gravity_joints"])) or "none"
+        lines.append(f"non-geometric: gravity compliance of joints {gravity} ({ng['torques']}); "
+                     f"{len(ng['harmonics'])} harmonic term pair(s)")
+        for r in ng["removed"]:
+            lines.append(f"  {r['name']} removed: it {r['reason']}")
     lines += ["", info["identifiability"]["summary"]]
     return "\n".join(lines)
