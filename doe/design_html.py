@@ -29,7 +29,7 @@ def verdict(document, result):
     """(level, sentence) of a design, from its ``design.json`` document and its messages."""
     rho0, bound = document["rho0"], document["bound"]
     text = (f"Plan of {document['measurements']} measurements on {document['poses']} poses: "
-            f"rho0 {rho0:.4g} mm at the test pose, {100 * (rho0 / bound - 1):+.1f} % against the relaxed "
+            f"rho0 {rho0:.4g} mm at the test pose, {round(100 * (rho0 / bound - 1), 1) + 0.0:+.1f} % against the relaxed "
             f"bound {bound:.4g} mm (certified efficiency {document['efficiency']:.4f}); random plans "
             f"{document['random_rho0'] / rho0:.2f} times worse, the D-optimal plan "
             f"{document['d_optimal_rho0'] / rho0:.2f} times")
@@ -44,12 +44,23 @@ def verdict(document, result):
 
 
 def plan_table(plan, robot):
-    """The plan's poses as ``plan.csv`` holds them: pose, q1..qN [deg or mm], repeats."""
+    """The plan's poses as ``plan.csv`` holds them: pose, q1..qN [deg or mm], repeats, and with
+    tracker placements the station and the visible points of each pose."""
     units = ["mm" if t == "prismatic" else "deg" for t in robot.joint_types]
     header = ["pose"] + [f"q{k + 1} [{u}]" for k, u in enumerate(units)] + ["repeats"]
     ids = plan.pose_ids or tuple(str(i + 1) for i in range(plan.poses))
     rows = [[str(p)] + [number(round(float(v), 4) + 0.0, ".4f") for v in q] + [number(int(r), "d")]
             for p, q, r in zip(ids, plan.q, plan.repeats)]
+    stations = tuple(getattr(plan, "stations", ()) or ())
+    if stations:
+        header.append("station")
+        for row, s in zip(rows, stations):
+            row.append(str(s))
+    points = getattr(plan, "points", None)
+    if points is not None:
+        header.append("points")
+        for row, visible in zip(rows, np.asarray(points, dtype=bool)):
+            row.append(";".join(str(j + 1) for j in np.flatnonzero(visible)))
     return table(header, rows)
 
 
@@ -67,24 +78,24 @@ def _keep_out(robot):
 
 
 def trackers_of(plan):
-    """Tracker placements of a plan [mm, base frame], shape (n, 3), or None (plans without them)."""
+    """Tracker placements of a plan: dict station id -> position [mm, base frame], or None."""
     t = getattr(plan, "trackers", None)
-    if t is None:
-        t = getattr(plan, "tracker", None)
-    if t is None:
+    if not t:
         return None
-    t = np.asarray(t, dtype=float).reshape(-1, 3)
-    return np.unique(t[np.all(np.isfinite(t), axis=1)], axis=0) if t.size else None
+    if not isinstance(t, dict):
+        t = {f"S{k + 1}": p for k, p in enumerate(np.asarray(t, dtype=float).reshape(-1, 3))}
+    return {str(k): np.asarray(v, dtype=float) for k, v in t.items()}
 
 
 def plan_section(robot, plan, test_poses):
     """Section: the plan table and the plan drawn in 3-D."""
     fig = plan_figure(robot, plan.q, test_poses=test_poses, trackers=trackers_of(plan),
-                      keep_out=_keep_out(robot))
+                      stations=tuple(getattr(plan, "stations", ()) or ()), keep_out=_keep_out(robot))
     caption = (f"The {plan.poses} poses of the plan drawn with the robot's nominal kinematics (base frame, "
                "mm): base, joint origins, flange and TCP; the test pose dashed red; grey box: the "
                "work cell" + ("; red boxes: keep-out zones" if _keep_out(robot) else "")
-               + ("; triangles: tracker placements" if trackers_of(plan) is not None else "") + ".")
+               + ("; triangles: tracker placements, dotted: each pose's line to its tracker"
+                  if trackers_of(plan) is not None else "") + ".")
     return section("Plan", plan_table(plan, robot), figure(fig, caption, "plan poses in 3-D"))
 
 
@@ -107,6 +118,7 @@ def _tradeoff_figure(document, result):
     finite = [v for v in values if v is not None and np.isfinite(v) and v > 0]
     if finite and max(finite) / min(finite) > 5:
         ax.set_yscale("log")
+    ax.xaxis.get_major_locator().set_params(integer=True)
     ax.set_xlabel("number of distinct poses m")
     ax.set_ylabel("rho0 [mm]")
     ax.legend(fontsize=8)

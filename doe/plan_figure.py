@@ -48,7 +48,7 @@ def _skeleton(robot, q):
     return np.concatenate([base, joints, flange[:, None], tcp[:, None]], axis=1)
 
 
-def plan_figure(robot, q, *, test_poses=None, trackers=None, keep_out=None, title=None):
+def plan_figure(robot, q, *, test_poses=None, trackers=None, stations=(), keep_out=None, title=None):
     """A matplotlib figure of the robot at every pose of ``q``.
 
     Parameters
@@ -57,7 +57,10 @@ def plan_figure(robot, q, *, test_poses=None, trackers=None, keep_out=None, titl
     q : array, shape (m, n_joints), [deg or mm]
         The plan's distinct poses.
     test_poses : array, shape (n_test_poses, n_joints), [deg or mm], optional
-    trackers : array, shape (n_placements, 3), [mm in the base frame], optional
+    trackers : dict station id -> array (3,), [mm in the base frame], optional
+        Tracker placements.
+    stations : sequence of str, optional
+        Station of each pose (a dotted line joins its reference points to its tracker).
     keep_out : sequence of (min (3,), max (3,)) [mm in the base frame], optional
     title : str, optional
 
@@ -97,12 +100,16 @@ def plan_figure(robot, q, *, test_poses=None, trackers=None, keep_out=None, titl
                                              edgecolor="tab:red", linewidths=0.6))
         ax.plot([], [], "s", color="tab:red", alpha=0.4, label="keep-out box" if k == 0 else None)
         extent.append(np.array([lo, hi], float))
-    if trackers is not None and len(trackers):
-        t = np.atleast_2d(np.asarray(trackers, float))
+    if trackers:
+        t = np.array([trackers[s] for s in trackers], dtype=float)
         ax.scatter(*t.T, marker="^", s=90, color="k", depthshade=False, label="tracker placement")
-        for k, p in enumerate(t):
-            ax.text(*p, f"  S{k + 1}", fontsize=8)
+        for sid, p in trackers.items():
+            ax.text(*p, f"  {sid}", fontsize=8)
         extent.append(t)
+        for k, sid in enumerate(stations):
+            if sid in trackers:
+                seen = np.array([points[k].mean(axis=0), trackers[sid]])
+                ax.plot(*seen.T, ":", color="0.3", lw=0.7, alpha=0.5)
     ax.scatter([0], [0], [0], marker="s", s=40, color="k", depthshade=False)
     everything = np.concatenate(extent)
     lo, hi = everything.min(axis=0), everything.max(axis=0)
@@ -112,7 +119,10 @@ def plan_figure(robot, q, *, test_poses=None, trackers=None, keep_out=None, titl
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(np.maximum(span / span.max(), 0.08))
+    ax.set_box_aspect(np.maximum(span / span.max(), 0.2))
+    for axis, s in zip((ax.xaxis, ax.yaxis, ax.zaxis), span):
+        if s < 0.3 * span.max():
+            axis.set_major_locator(plt.MaxNLocator(3))
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("y [mm]")
     ax.set_zlabel("z [mm]")

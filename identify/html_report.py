@@ -61,6 +61,7 @@ def _residual_bars(document):
         for row in res[k]["per_configuration"]:
             if str(row["config"]) not in order:
                 order.append(str(row["config"]))
+    order += [c for c in marks if c not in order]       # an excluded config may have no residual row
     x = np.arange(len(order))
     fig, axes = plt.subplots(len(keys), 1, figsize=(11, 2.6 * len(keys) + 0.6), sharex=True, squeeze=False)
     for ax, k in zip(axes[:, 0], keys):
@@ -236,8 +237,10 @@ def _outlier_table(document):
         rows.append([str(o["config"]), str(o.get("point", "")), str(o.get("station", "")),
                      number(o.get("residual_mm"), ".6g", f"{key}.residual_mm"),
                      number(o.get("statistic"), ".4g", f"{key}.statistic"),
-                     "excluded" if o.get("excluded") else "kept"])
-    return table(["config", "point", "station", "residual [mm]", "statistic", "status"], rows,
+                     number(o.get("threshold"), ".4g", f"{key}.threshold"),
+                     ("excluded" if o.get("excluded") else "kept")
+                     + {"config": " (whole config)", "user": " (--exclude)"}.get(o.get("level"), "")])
+    return table(["config", "point", "station", "residual [mm]", "statistic", "threshold", "status"], rows,
                  [i for i, o in enumerate(document["outliers"]) if o.get("excluded")])
 
 

@@ -45,7 +45,7 @@ tr.flag td { background: #fdecea; }
 figure { margin: 0.6em 0 1.4em; }
 figure img { max-width: 100%; height: auto; display: block; }
 figcaption { color: #444; font-size: 0.9em; margin-top: 0.3em; max-width: 60em; }
-pre { background: #f7f7f7; border: 1px solid #ddd; padding: 0.6em; overflow-x: auto; font-size: 0.82em; }
+pre { background: #f7f7f7; border: 1px solid #ddd; padding: 0.6em; white-space: pre-wrap; font-size: 0.82em; }
 ul.warnings li { color: #8a3b00; }
 dl.provenance { display: grid; grid-template-columns: max-content auto; gap: 0.15em 1em; font-size: 0.9em; }
 dl.provenance dt { font-weight: 600; }
@@ -54,7 +54,6 @@ dl.provenance dd { margin: 0; font-family: "DejaVu Sans Mono", Menlo, Consolas, 
   body { max-width: none; padding: 0; font-size: 11pt; }
   h2 { break-after: avoid; }
   figure, tr, p.verdict { break-inside: avoid; }
-  pre { white-space: pre-wrap; }
 }
 @page { margin: 15mm; }
 """

@@ -7,6 +7,7 @@ run, then render it with a real headless browser (Debian's chromium) when one is
 """
 
 import base64
+import dataclasses
 import json
 import math
 import re
@@ -107,8 +108,10 @@ def reports(tmp_path_factory):
     out = {}
     robot = model.load_robot("kr270")
     data = simulate_measurements(robot, np.random.default_rng(12), n_configs=12, n_stations=1, missing=0.0)
+    xyz = data[0].xyz.copy()
+    xyz[OUTLIER_ROW, 0] += 2.0                 # a gross error (40 sigma) on point 2 of config c5
     meas = d / "meas.csv"
-    meas.write_text(measurements_to_csv(data[0]))
+    meas.write_text(measurements_to_csv(dataclasses.replace(data[0], xyz=xyz)))
     assert identify_main([str(meas), "-o", str(d / "result.json"), "--html", str(d / "identify.html")]) == 0
     out["identify"] = (d / "identify.html", json.loads((d / "result.json").read_text()), meas)
 
@@ -125,6 +128,7 @@ def reports(tmp_path_factory):
     return out
 
 
+OUTLIER_ROW, OUTLIER_CONFIG = 4 * 3 + 1, "c5"
 KINDS = ["identify", "design", "evaluate"]
 
 # Numbers each report must show (beside the per-parameter ones checked below): a report that
@@ -184,6 +188,52 @@ def test_report_is_self_contained_and_every_figure_decodes(reports, kind):
                         assert value.startswith(("data:", "#")), value[:60]
             assert len(list(root.iter())) > 50            # a drawing, not an empty canvas
     assert page.verdict.strip()
+
+
+def _figures(text):
+    """Decoded SVG figures of a page, in order."""
+    return [base64.b64decode(src.partition(",")[2]).decode() for src in Page(text).images
+            if src.startswith("data:image/svg+xml")]
+
+
+def test_outliers_of_result_json_are_listed_and_marked(reports):
+    path, document, _ = reports["identify"]
+    if "outliers" not in document:
+        pytest.skip("result.json has no 'outliers' (issue 13's detection is not on this branch)")
+    flagged = {o["config"] for o in document["outliers"]}
+    assert OUTLIER_CONFIG in flagged                   # the 2 mm error we put in is found
+    text = path.read_text()
+    assert re.search(r'<tr class="flag"><td>' + OUTLIER_CONFIG + "</td>", text)
+    bars = _figures(text)[0]                           # residuals per configuration
+    assert "#d62728" in bars                           # red bar(s): matplotlib's tab:red
+
+
+def test_plan_figure_draws_trackers_keep_out_boxes_and_station_columns():
+    # Plans with tracker placements (issue 14): a plan and a robot carrying them, as doe.plan and
+    # model.Robot hold them (stations per pose, trackers by station id, visible points, keep_out).
+    from types import SimpleNamespace
+
+    from doe.design_html import plan_section
+
+    robot = model.load_robot("kr270")
+
+    class WithKeepOut:
+        keep_out = ((np.array([500.0, -500.0, 0.0]), np.array([900.0, 500.0, 400.0])),)
+
+        def __getattr__(self, name):
+            return getattr(robot, name)
+
+    q = KR_PLAN.q[:4]
+    plan = SimpleNamespace(q=q, repeats=np.ones(4, int), pose_ids=(), poses=4, stations=("S1", "S1", "S2", "S2"),
+                           trackers={"S1": np.array([3000.0, 0.0, 500.0]), "S2": np.array([0.0, 3000.0, 500.0])},
+                           points=np.array([[1, 1, 0], [1, 1, 1], [0, 1, 1], [1, 0, 1]], bool))
+    html = plan_section(WithKeepOut(), plan, robot.test_pose[None, :])
+    assert "<th>station</th>" in html and "<td>1;2</td>" in html and "<td>2;3</td>" in html
+    assert "keep-out" in html and "tracker placements" in html
+    svg = _figures(html)[0]
+    ET.fromstring(svg)
+    assert "Poly3DCollection" in svg                    # the keep-out box
+    assert "<!--   S1 -->" in svg and "<!--   S2 -->" in svg    # placements labelled by station id
 
 
 def test_provenance_names_the_command_the_inputs_and_their_sha256(reports):
