@@ -56,8 +56,14 @@ def calibrated_robot(model, result_path="result.json"):
             d = float(deviation[e.param])
             e = dataclasses.replace(e, bounds=(e.bounds[0] - d, e.bounds[1] - d))
         chain.append(e)
+    changes = {}
+    ng = robot.nongeometric
+    if ng is not None and ng.bounds:
+        changes["nongeometric"] = dataclasses.replace(ng, bounds={
+            n: (lo - float(deviation.get(n, 0.0)), hi - float(deviation.get(n, 0.0))) for n, (lo, hi) in ng.bounds.items()})
     description = f"{model.nominal.name} calibrated from {result_path} (python -m identify export)"
-    return robot.replace(chain=tuple(chain), name=f"{model.nominal.name}_calibrated", description=description)
+    return robot.replace(chain=tuple(chain), name=f"{model.nominal.name}_calibrated", description=description,
+                         **changes)
 
 
 def calibrated_toml(model, result_path="result.json"):

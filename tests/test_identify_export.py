@@ -228,3 +228,22 @@ def test_urdf_export_with_tilted_prismatic_and_missing_origins_follows_the_ident
         worst = max(worst, np.linalg.norm(T[:3, 3] * 1000.0 - ok), 1000.0 * np.max(np.abs(T[:3, :3] - Rk)))
     assert worst < 1e-6, worst
     assert b"<!-- tilted and negative axes" in export.text
+
+
+def test_toml_export_shifts_bounds_of_chain_and_nongeometric_parameters():
+    from identify.compensate import CalibratedModel
+    from identify.export import calibrated_robot
+    from model.import_command import import_robot
+
+    document = model.robot_to_dict(import_robot(DH, TOOL).robot)
+    document["chain"][1]["bounds"] = [-2.0, 3.0]
+    name = document["chain"][1]["param"]
+    document["nongeometric"] = {"gravity": [2], "bounds": {"c2": [-1.0, 1.0]}}
+    robot = model.robot_from_dict(document)
+    deviations = np.zeros(len(robot.parameter_names))
+    deviations[robot.parameter_index(name)] = 0.5
+    deviations[robot.parameter_index("c2")] = -0.25
+    out = calibrated_robot(CalibratedModel(robot, deviations, robot.tool_points))
+    assert out.parameter_bounds[name] == pytest.approx((-2.5, 2.5))
+    assert out.nongeometric.bounds["c2"] == pytest.approx((-0.75, 1.25))
+    assert out.nominal[robot.parameter_index("c2")] == pytest.approx(-0.25)
