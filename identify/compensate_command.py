@@ -292,7 +292,7 @@ def run(args):
         if rows.size:
             hints = None if program.q is None else program.q[rows]
             sol = branch_solutions(robot, tool_nominal, R_target[rows], p_target[rows], hints=hints,
-                                   position_only=nominal_position_only)
+                                   position_only=nominal_position_only, stop_on_failure=not keep_going)
             q_nominal[rows] = np.where(sol.converged[:, None], sol.q, 0.0)
             for k in rows[~sol.converged]:
                 status[k] = "out of reach: the nominal robot has no solution within the joint limits"

@@ -76,6 +76,9 @@ class IKOptions:
         Initial relative damping :math:`\\lambda`.
     max_damping : float
         A target whose damping grows past this has stalled (no convergence).
+    stall_rtol : float
+        A target whose kept step lowers the squared error by less than this fraction has
+        stalled at a minimum that is not a solution.
     """
 
     max_iterations: int = 100
@@ -85,10 +88,12 @@ class IKOptions:
     max_step: float = 20.0
     damping: float = 1e-6
     max_damping: float = 1e8
+    stall_rtol: float = 1e-10
 
 
-#: Multi-start settings: many starts, strongly damped at first.
-MULTI_START_OPTIONS = IKOptions(max_iterations=200, damping=1e-2)
+#: Multi-start settings: strongly damped at first; 60 iterations: on 200 random kr270 goals the
+#: 64-start choice equalled that of 256 starts and 300 iterations.
+MULTI_START_OPTIONS = IKOptions(max_iterations=60, damping=1e-2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -208,6 +213,9 @@ def solve_pose(robot, tool, goal_R, goal_p, start, *, position_only=False, ancho
         f_t = np.einsum("ki,ki->k", e_t, e_t)
         keep = (f_t < f[idx]) | met(e_pt, e_rt) | (anchor is not None and position_only)
         k_in = idx[keep]
+        # A kept step that no longer lowers the error: a local minimum that is not a solution
+        # (an unreachable goal), stop there.
+        stalled[k_in] |= (f[k_in] - f_t[keep] <= o.stall_rtol * f[k_in]) & ~met(e_pt[keep], e_rt[keep])
         q[k_in], R_F[k_in], e_p[k_in], e_r[k_in], e[k_in], f[k_in] = (
             trial[keep], R_t[keep], e_pt[keep], e_rt[keep], e_t[keep], f_t[keep])
         lam[k_in] = np.maximum(lam[k_in] * 0.1, 1e-15)
@@ -283,7 +291,7 @@ def multi_start(robot, tool, goal_R, goal_p, reference, *, n_starts=64, seed=0, 
 
 
 def branch_solutions(robot, tool, goal_R, goal_p, *, hints=None, position_only=False, options=None,
-                     n_starts=64, block=64):
+                     n_starts=64, block=64, stop_on_failure=False):
     """One solution per goal, on the branch the hints or the program's continuity choose
     (module docstring). A goal no start reaches within the limits is not converged.
 
@@ -294,6 +302,9 @@ def branch_solutions(robot, tool, goal_R, goal_p, *, hints=None, position_only=F
     hints : array, shape (K, n_joints), [deg or mm], optional
         Joints near the wanted solution; a goal not reached from its hint gets the
         multi-start solution nearest the hint.
+    stop_on_failure : bool
+        Return at the first goal that has no solution (the later ones are left unsolved,
+        not converged): enough for a caller that refuses the whole program then.
     block : int
         Initial number of consecutive goals of a continuity block (doubled while
         blocks settle whole, else twice the rows that settled).
@@ -332,6 +343,8 @@ def branch_solutions(robot, tool, goal_R, goal_p, *, hints=None, position_only=F
         rows = np.arange(K)
         store(rows, solve(rows, hints))
         failed = np.flatnonzero(~ok)
+        if failed.size and stop_on_failure:
+            failed = failed[:1]
         if failed.size:
             store(failed, rescue(failed, hints[failed]))
         return IKSolution(q, ok, e_p, e_r, its)
@@ -344,6 +357,8 @@ def branch_solutions(robot, tool, goal_R, goal_p, *, hints=None, position_only=F
             row = np.array([k])
             store(row, rescue(row, mid[None, :]))
             previous = q[k].copy() if ok[k] else None
+            if stop_on_failure and not ok[k]:
+                break
             k += 1
             continue
         rows = np.arange(k, min(k + block, K))
@@ -369,6 +384,8 @@ def branch_solutions(robot, tool, goal_R, goal_p, *, hints=None, position_only=F
         if not ok[last]:
             # A row not reached from its predecessor's solution: the multi-start solution nearest it.
             store(np.array([last]), rescue(np.array([last]), starts[settled - 1][None, :]))
+            if stop_on_failure and not ok[last]:
+                break
         previous = q[last].copy() if ok[last] else starts[settled - 1].copy()
         k = last + 1
         block = min(2 * block, 1024) if settled == rows.size else max(8, 2 * settled)

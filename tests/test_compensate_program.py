@@ -203,3 +203,102 @@ def test_true_robot_reaches_cartesian_targets_with_joints_and_with_cartesian_out
     # dq_max: the largest joint change against the nominal solution (the program's joints here).
     np.testing.assert_allclose([float(r["dq_max"]) for r in rows_c],
                                np.max(np.abs(_joints(rows_c) - q_program), axis=1), atol=1e-6)
+
+
+# --- programs: row status, --keep-going, bad input -------------------------------------------------
+
+def _path(robot, n):
+    """A smooth program of n joint configurations (the wrist kept away from q5 = 0)."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    mid = np.array([0.0, -70.0, 60.0, 0.0, 60.0, 0.0])
+    amplitude = np.array([120.0, 40.0, 50.0, 120.0, 40.0, 150.0])
+    return mid + amplitude * np.sin(2 * np.pi * (t * np.array([1.0, 2.0, 1.5, 3.0, 2.5, 1.7]) + 0.1))
+
+
+def test_a_2000_row_program_with_2_unreachable_rows(exact, kr270, capsys):
+    d, truth = exact
+    q = _path(kr270, 2000)
+    R, p = tool_pose(kr270, ToolFrame.at(kr270.tcp), q)
+    p[[700, 1500]] = [[9000.0, 0.0, 500.0], [0.0, -7000.0, 3000.0]]      # far beyond the arm's 3.3 m reach
+    targets = d / "program.csv"
+    _write_cartesian(targets, R, p, "abc")
+    out = d / "program_out.csv"
+    argv = ["compensate", str(targets), "--result", str(d / "result.json"), "-o", str(out)]
+    assert identify_main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{targets}:702: out of reach" in err[0], err       # line 702: header + row 701
+    assert not out.exists()
+    assert identify_main(argv + ["--keep-going"]) == 0
+    err = capsys.readouterr().err
+    assert "2 of 2000 target(s) could not be corrected" in err
+    rows = _read(out)
+    assert len(rows) == 2000 and [r["id"] for r in rows] == [f"T{k}" for k in range(2000)]
+    bad = [k for k, r in enumerate(rows) if r["status"] != "ok"]
+    assert bad == [700, 1500]
+    assert all(rows[k]["status"].startswith("out of reach") and rows[k]["q1"] == "" for k in bad)
+    good = np.array([k for k in range(2000) if k not in bad])
+    true_robot, true_tool = _true_tool(kr270, truth, None)
+    R_true, p_true = tool_pose(true_robot, true_tool, _joints([rows[k] for k in good]))
+    assert np.max(np.linalg.norm(p_true - p[good], axis=1)) < 1e-6
+    assert np.max(_angle_deg(R_true, R[good])) < 1e-6
+    # Continuity: no row jumps to another branch (the program moves < 1 deg per row).
+    assert np.max(np.abs(np.diff(_joints([rows[k] for k in good]), axis=0))) < 3.0
+
+
+def test_joint_changes_above_1_deg_are_warned_naming_the_row(exact, kr270, capsys):
+    d, _ = exact
+    # At q5 = 1 deg the wrist is close to singular: a full-pose correction turns q4 and q6 by degrees.
+    q = np.array([[10.0, -80.0, 70.0, 20.0, 1.0, 30.0], [10.0, -80.0, 70.0, 20.0, 60.0, 30.0]])
+    targets = d / "wrist.csv"
+    targets.write_text("q1,q2,q3,q4,q5,q6\n" + "".join(",".join(map(str, r)) + "\n" for r in q))
+    out = d / "wrist_out.csv"
+    assert identify_main(["compensate", str(targets), "--result", str(d / "result.json"), "-o", str(out)]) == 0
+    warning = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    rows = _read(out)
+    dq = [float(r["dq_max"]) for r in rows]
+    assert dq[0] > 1.0 > dq[1]
+    assert len(warning) == 1 and f"{targets}: 1 target(s)" in warning[0] and "line 2 (" in warning[0]
+
+
+BAD = [  # (header, row, flags, message, row-level: --keep-going marks it)
+    ("x,y,z,a,b", "1000,0,2000,0,90", [], "found only a,b (abc)", False),
+    ("x,y,z,u,v,w2", "1000,0,2000,0,90,0", [], "x,y,z without orientation columns", False),
+    ("x,y,z,a,b,c", "1000,0,2000,0,90,0", ["--orientation", "wpr"], "--orientation wpr: header lacks column(s) w,p,r",
+     False),
+    ("x,y,z,a,b,c,w,p,r", "1000,0,2000,0,90,0,0,90,0", [], "several orientation conventions", False),
+    ("x,y,z,qw,qx,qy,qz", "1500,0,2000,0,0,0,0", [], "quaternion of zero norm", True),
+    ("x,y,z,qw,qx,qy,qz", "1500,0,2000,0.5,0,0,0", [], "quaternion norm 0.5 is not 1", True),
+    ("x,y,z,a,b,c", "1500,0,2000,1.2,0.3,-3.1", [], "look like radians", True),
+    ("x,y,z,a,b,c", "1500,0,nan,0,90,0", [], "must be finite", True),
+    ("x,y,z,a,b,c", "1500,0,2000,zero,90,0", [], "column a: 'zero' is not a number", True),
+]
+
+
+@pytest.mark.parametrize("header, row, flags, message, row_level", BAD, ids=[b[3][:24] for b in BAD])
+def test_bad_cartesian_input_is_one_line_naming_the_row_or_marked_with_keep_going(exact, kr270, capsys, header,
+                                                                                    row, flags, message, row_level):
+    d, _ = exact
+    R, p = tool_pose(kr270, ToolFrame.at(kr270.tcp), np.array([[10.0, -80.0, 70.0, 20.0, 60.0, 30.0]]))
+    convention = next((c for c, cols in ORIENTATION_COLUMNS.items() if ",".join(cols) in header), "abc")
+    n = len(header.split(","))
+    good = ",".join(repr(float(v)) for v in [*p[0], *orientation_from_rotation(R, convention)[0]][:n])
+    if "radians" in message:
+        good = "1500,0,2000,0.1,0.2,0.3"        # a whole program in radians
+    targets = d / f"bad{abs(hash(message)) % 10**6}.csv"
+    targets.write_text(f"{header}\n{good}\n{row}\n")
+    out = targets.with_suffix(".out.csv")
+    argv = ["compensate", str(targets), "--result", str(d / "result.json"), "-o", str(out)] + flags
+    assert identify_main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and "Traceback" not in err[0], err
+    assert err[0].startswith(f"python -m identify compensate: error: {targets}:")
+    assert not out.exists()
+    if row_level:
+        line = 2 if "radians" in message else 3
+        assert f"{targets}:{line}:" in err[0]
+        assert identify_main(argv + ["--keep-going"]) == 0
+        rows = _read(out)
+        assert len(rows) == 2 and message in rows[1]["status"]
+        assert ("radians" in message) == (rows[0]["status"] != "ok")
+    else:
+        assert identify_main(argv + ["--keep-going"]) == 2
