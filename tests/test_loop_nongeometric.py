@@ -136,3 +136,33 @@ def test_simulated_spread_of_the_terms(kr270):
     tau = np.abs(robot.nongeometric.torques(q)).max(axis=0)
     assert std["hs1_1"] == std["hc1_1"] == 0.02
     np.testing.assert_allclose([std["c2"] * tau[1], std["c3"] * tau[2]], 0.02, rtol=1e-12)
+
+
+def test_simulate_and_identify_commands_with_a_nongeometric_robot_file(tmp_path, capsys):
+    from doe.__main__ import main as doe_main
+
+    robot_file = tmp_path / "kr270g.toml"
+    from importlib import resources
+
+    robot_file.write_text((resources.files("model.robots") / "kr270.toml").read_text()
+                          + "\n[nongeometric]\ngravity = [2, 3]\nharmonics = [{ joint = 2, orders = [0, 1] }]\n")
+    q = generate_candidates(model.load_robot("kr270"), 200, seed=5)[:30]
+    plan = tmp_path / "plan.csv"
+    plan.write_text("pose,q1,q2,q3,q4,q5,q6,repeats\n"
+                    + "".join(f"{i + 1}," + ",".join(f"{v:.6f}" for v in row) + ",1\n" for i, row in enumerate(q)))
+    meas, truth = tmp_path / "meas.csv", tmp_path / "truth.json"
+    args = ["simulate", str(plan), "-o", str(meas), "--robot", str(robot_file), "--truth", str(truth)]
+    assert doe_main(args + ["--nongeometric-std", "0.02", "--deviation-std", "0.5,0.05,0.02"]) == 2
+    assert "give one" in capsys.readouterr().err
+    assert doe_main(args + ["--nongeometric-std", "0.02"]) == 0
+    document = json.loads(truth.read_text())
+    assert document["simulation"]["nongeometric_std"] == 0.02
+    assert "nongeometric" in document["robot"]
+    capsys.readouterr()
+    assert identify_main([str(meas), "--robot", str(robot_file), "-o", str(tmp_path / "r.json")]) == 0
+    captured = capsys.readouterr()
+    assert "hc2_0 removed from the model (held at nominal): it duplicates +1.00*dq2" in captured.err
+    assert "(removed: duplicates +1.00*dq2)" in captured.out
+    result = json.loads((tmp_path / "r.json").read_text())
+    units = {p["name"]: p["unit"] for p in result["parameters"]}
+    assert units["c2"] == "deg/kN·m" and units["hs2_1"] == "deg"
