@@ -153,7 +153,7 @@ def test_whole_loop_on_an_imported_dh_robot_from_the_command_line(tmp_path):
     d = tmp_path
     _run(model_main, ["import", DH, "--tool", TOOL, "-o", d / "ur5.toml"])
     _run(doe_main, ["design", "--robot", d / "ur5.toml", "--candidates", "60", "--measurements", "20",
-                    "--poses", "10", "-o", d / "plan.csv"])
+                    "--poses", "10", "-o", d / "plan.csv", "--report", d / "design.json"])
     _run(doe_main, ["simulate", d / "plan.csv", "--robot", d / "ur5.toml", "-o", d / "meas.csv",
                     "--truth", d / "truth.json", "--seed", "4"])
     _run(identify_main, [d / "meas.csv", "--robot", d / "ur5.toml", "-o", d / "result.json"])
@@ -167,7 +167,9 @@ def test_whole_loop_on_an_imported_dh_robot_from_the_command_line(tmp_path):
     targets = np.array([[10, -60, 80, -110, -80, 30], [-40, -120, 60, -30, 70, 100]], float)
     tcp_true = truth.positions(q, points=truth.tcp[None, :])[:, 0]
     tcp_nominal = nominal.positions(targets, points=nominal.tcp[None, :])[:, 0]
-    # sigma 0.01 mm: the compensated true TCP lands within a few hundredths of a mm of the target.
+    # sigma 0.01 mm, 20 measurements: rho0 is a few um, so 0.1 mm is a margin of >20 sigma of the
+    # remaining error (deterministic seeds anyway). Uncompensated, or compensated with a wrong model,
+    # the TCP misses by the simulated deviations (0.5 mm, 0.05 deg over ~1 m: about 1 mm).
     assert np.max(np.linalg.norm(tcp_true - tcp_nominal, axis=1)) < 0.1
     assert model.load_robot(d / "calibrated.toml").name == "ur5_dh_calibrated"
 
