@@ -116,8 +116,8 @@ def _residual_histogram(result, document):
 def _deviation_figure(document):
     plt = pyplot()
     free = [p for p in document["parameters"] if not p.get("fixed")]
-    groups = [(u, [p for p in free if p["unit"] == u]) for u in ("mm", "deg")]
-    groups = [(u, ps) for u, ps in groups if ps]
+    units = list(dict.fromkeys(p["unit"] for p in free))        # mm, deg, and any other unit (deg/kN·m)
+    groups = [(u, [p for p in free if p["unit"] == u]) for u in units]
     fig, axes = plt.subplots(1, len(groups), figsize=(11, 0.28 * max(len(ps) for _, ps in groups) + 1.4),
                              squeeze=False)
     for ax, (unit, ps) in zip(axes[0], groups):
@@ -194,18 +194,24 @@ def _residual_table(document):
 
 def _parameter_table(document):
     rows, flagged = [], []
+    sampling = any("ci95_sampling" in p for p in document["parameters"])
     for i, p in enumerate(document["parameters"]):
         key = f"parameters.{i}"
         note = "fixed at nominal" if p.get("fixed") else ("on a bound" if p.get("at_bound") else "")
         if p.get("at_bound"):
             flagged.append(i)
-        rows.append([p["name"], p["unit"], number(p["nominal"], ".6g", f"{key}.nominal"),
-                     number(p["deviation"], "+.6g", f"{key}.deviation"),
-                     number(p["std"], ".4g", f"{key}.std"),
-                     number(p["ci95"][0], ".6g", f"{key}.ci95.0"), number(p["ci95"][1], ".6g", f"{key}.ci95.1"),
-                     note])
-    return table(["parameter", "unit", "nominal", "deviation", "std", "estimate 95 % lo", "95 % hi", "note"],
-                 rows, flagged)
+        row = [p["name"], p["unit"], number(p["nominal"], ".6g", f"{key}.nominal"),
+               number(p["deviation"], "+.6g", f"{key}.deviation"),
+               number(p["std"], ".4g", f"{key}.std"),
+               number(p["ci95"][0], ".6g", f"{key}.ci95.0"), number(p["ci95"][1], ".6g", f"{key}.ci95.1")]
+        if sampling:
+            lo, hi = p.get("ci95_sampling", (None, None))
+            row += [number(lo, ".6g", f"{key}.ci95_sampling.0"), number(hi, ".6g", f"{key}.ci95_sampling.1")]
+        rows.append(row + [note])
+    header = ["parameter", "unit", "nominal", "deviation", "std", "estimate 95 % lo", "95 % hi"]
+    if sampling:
+        header += ["sampling 95 % lo", "sampling 95 % hi"]
+    return table(header + ["note"], rows, flagged)
 
 
 def _tool_table(document):

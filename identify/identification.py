@@ -177,11 +177,15 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
         state=final, problem=problem, options=options,
     )
     if options.sampling:
+        from model.progress import Progress
+
         from .sampling import parametric_bootstrap
 
         rng = np.random.default_rng(0) if rng is None else rng
         result.sampling = parametric_bootstrap(result, int(options.sampling), rng, qp_solver=qp_solver,
-                                               tolerance=tolerance)
+                                               tolerance=tolerance,
+                                               progress=Progress(int(options.sampling), "sampling",
+                                                                 unit="refits"))
     return result
 
 

@@ -49,7 +49,7 @@ class SamplingResult:
 
 
 def parametric_bootstrap(result, n_samples, rng, *, qp_solver="clarabel", tolerance=1e-10,
-                         max_iterations=30):
+                         max_iterations=30, progress=None):
     """Bootstrap intervals for an :class:`~identify.result.IdentificationResult`.
 
     Parameters
@@ -57,6 +57,8 @@ def parametric_bootstrap(result, n_samples, rng, *, qp_solver="clarabel", tolera
     result : IdentificationResult
     n_samples : int
     rng : numpy.random.Generator
+    progress : model.progress.Progress, optional
+        Told the number of samples done (shown on a terminal).
     """
     problem, estimate = result.problem, result.state
     n_rows = problem.n_rows
@@ -76,6 +78,10 @@ def parametric_bootstrap(result, n_samples, rng, *, qp_solver="clarabel", tolera
                                           tolerance=tolerance, qp_solver=qp_solver)
         failed += int(not report.converged)
         differences[k] = sample.difference(refit, estimate)
+        if progress is not None:
+            progress.update(k + 1)
+    if progress is not None:
+        progress.close()
     lo, hi = np.quantile(differences, [0.025, 0.975], axis=0)
     x = result.estimate
     ci95 = np.stack([x - hi, x - lo], axis=1)
