@@ -18,7 +18,7 @@ the curve. The report designs nothing itself.
 
 import numpy as np
 
-from model.html_report import escape, figure, number, page, pyplot, section, table
+from model.html_report import escape, figure, number, other_values, page, pyplot, section, table
 
 from .plan_figure import plan_figure
 
@@ -164,6 +164,7 @@ def design_html(document, result, provenance, terminal_lines):
         rows += [["target rho0 [mm]", number(target["rho0"], ".6g", "target.rho0")],
                  ["N reaching the target", number(target["measurements"], "d", "target.measurements")],
                  ["its rho0 [mm]", number(target["achieved_rho0"], ".6g", "target.achieved_rho0")]]
+    rows += other_values(document, {key for _, key, _ in _SUMMARY} | {"criterion", "target", "tradeoff"})
     sections = [section("Summary", table(["", "value"], rows)),
                 plan_section(robot, result.plan, result.test_poses)]
     parts = []

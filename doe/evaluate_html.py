@@ -10,7 +10,7 @@ the Monte-Carlo RMS.
 
 import numpy as np
 
-from model.html_report import figure, number, page, pyplot, section, table
+from model.html_report import figure, number, other_values, page, pyplot, section, table
 
 from .design_html import plan_section
 
@@ -89,6 +89,9 @@ def evaluation_html(document, result, *, robot, plan, test_poses, provenance, wa
                  ["time [s]", number(document["time_s"], ".3g", "time_s")]]
     else:
         rows.append(["trials", number(0, "d", "trials")])
+    rows += other_values(document, {"plan", "measurements", "poses", "sigma", "rho0", "mc_rho0", "mc_ci95",
+                                    "trials", "failures", "uncompensated_rms", "compensation", "seed",
+                                    "time_s", "test_poses", "mc_rho0_per_test_pose"})
     tp = [[str(i + 1)] + [number(v, ".4f", f"test_poses.{i}.{k}") for k, v in enumerate(q)]
           + ([number(document["mc_rho0_per_test_pose"][i], ".6g", f"mc_rho0_per_test_pose.{i}")]
              if document.get("trials") else [])

@@ -20,7 +20,7 @@ import html
 import io
 import math
 
-__all__ = ["pyplot", "figure", "number", "table", "section", "page", "escape"]
+__all__ = ["pyplot", "figure", "number", "table", "section", "page", "escape", "other_values"]
 
 escape = html.escape
 
@@ -110,6 +110,27 @@ def table(header, rows, flagged=()):
         cls = ' class="flag"' if i in flagged else ""
         body.append(f"<tr{cls}>{cells}</tr>")
     return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def other_values(document, shown, skip=("schema_version",)):
+    """Rows for the document's top-level scalars not yet on the page (keys a later version adds).
+
+    Numbers are keyed cells; strings and booleans are text; lists of numbers are joined.
+    """
+    rows = []
+    for key, value in document.items():
+        if key in shown or key in skip:
+            continue
+        if isinstance(value, bool) or isinstance(value, str):
+            rows.append([key, str(value)])
+        elif isinstance(value, (int, float)):
+            rows.append([key, number(value, "d" if isinstance(value, int) else ".6g", key)])
+        elif isinstance(value, list) and all(isinstance(v, str) for v in value):
+            rows.append([key, ", ".join(value) or "none"])
+        elif isinstance(value, list) and value and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                         for v in value):
+            rows.append([key, ", ".join(format(v, ".6g") for v in value)])
+    return rows
 
 
 def section(title, *parts):

@@ -318,3 +318,31 @@ def test_reports_render_in_headless_chromium(reports, tmp_path):
         pixels = image.imread(shot)[..., :3]
         ink = np.mean(np.any(pixels < 0.85, axis=-1))
         assert pixels.shape[:2] == (1000, 1366) and ink > 0.02, (kind, ink)   # not a blank page
+
+
+def test_monte_carlo_progress_shows_on_a_terminal_only(tmp_path):
+    # stderr on a pseudo-terminal: the progress line is drawn (the pipe case, nothing on stderr, is
+    # test_loop_evaluate.test_cli_report_with_trials).
+    import os
+    import pty
+
+    plan = tmp_path / "plan.csv"
+    plan.write_text("pose,q1,q2,repeats\n1,0,-10,1\n2,0,10,1\n")
+    leader, follower = pty.openpty()
+    proc = subprocess.run([sys.executable, "-m", "doe", "evaluate", str(plan), "--robot", "planar2r",
+                           "--sigma", "1", "--trials", "8"], stdout=subprocess.PIPE, stderr=follower,
+                          cwd=Path(__file__).resolve().parents[1], timeout=120)
+    os.close(follower)
+    seen = b""
+    while True:
+        try:
+            chunk = os.read(leader, 4096)
+        except OSError:
+            break
+        if not chunk:
+            break
+        seen += chunk
+    os.close(leader)
+    assert proc.returncode == 0
+    assert b"Monte Carlo [" in seen and b"8/8 trials" in seen
+    assert b"Monte Carlo [" not in proc.stdout
