@@ -301,7 +301,8 @@ def test_reports_render_in_headless_chromium(reports, tmp_path):
         shot = tmp_path / f"{kind}.png"
         cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                "--disable-background-networking", "--disable-component-update", "--disable-sync",
-               "--host-resolver-rules=MAP * ~NOTFOUND", f"--user-data-dir={tmp_path / ('profile-' + kind)}",
+               "--host-resolver-rules=MAP * ~NOTFOUND", "--disable-dev-shm-usage",
+               f"--user-data-dir={tmp_path / ('profile-' + kind)}",
                "--enable-logging=stderr", "--v=0", "--hide-scrollbars", "--window-size=1366,1000",
                f"--screenshot={shot}", "--dump-dom", probe.as_uri()]
         runs[kind] = (subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), shot)
