@@ -26,6 +26,9 @@ def get_argument_parser():
     p.add_argument("--validate", default=None, metavar="MEAS.csv", help="held-out measurements to check")
     p.add_argument("--plots", default=None, metavar="DIR", help="write residual plots (PNG) here")
     p.add_argument("--html", default=None, metavar="FILE", help="also write a self-contained HTML report")
+    p.add_argument("--accept-implausible", action="store_true",
+                   help="keep a fit that fails the plausibility checks (units, convergence, deviations beyond "
+                        "the robot file's plausible limits): a warning and plausible: false in result.json")
     return p
 
 

@@ -46,6 +46,11 @@ def read_result(path):
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise DataFileError(path, f"not a readable JSON result ({e})") from None
     model = model_from_result(document, str(path))
+    from .plausibility import result_refusal
+
+    refusal = result_refusal(document, model.nominal, model.deviations, model.tool_points)
+    if refusal:
+        raise DataFileError(path, f"cannot compensate with this result: {refusal}")
     if model.covariance is None:
         raise DataFileError(path, "missing key 'covariance': the predicted error needs the "
                                   "identification's covariance; rerun python -m identify")

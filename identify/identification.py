@@ -31,6 +31,7 @@ from .least_squares import NormalEquations, build_step, solve_joint, solve_step,
 from .measurements import check_measurements
 from .noise import isotropic_equivalent_variance, whitening
 from .options import METHODS, IdentifyOptions
+from .plausibility import ImplausibleError, assess_fit, data_length_scale, scale_problem, tracker_noise_warning
 from .problem import IdentificationProblem
 from .residuals import analyse_residuals
 from .result import IdentificationResult
@@ -67,11 +68,21 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
     ------
     IdentifiabilityError
         The data cannot identify some unknowns (named in the message).
+    ImplausibleError
+        Data on another length scale than the model, a fit that did not
+        converge, or deviations beyond the robot file's ``plausible`` limits
+        (:mod:`identify.plausibility`), unless ``options.accept_implausible``.
     UserError
         Inconsistent input (unknown parameter, bad bounds, missing QP backend).
     """
     options = (IdentifyOptions() if options is None else options).replace(**overrides)
     check_measurements(measurements, robot)
+    # 0. The data's length scale against the model's, before any fit (cm, inches, metres).
+    length_scale = data_length_scale(measurements, robot)
+    scale = scale_problem(length_scale)
+    if scale and not options.accept_implausible:
+        raise ImplausibleError(f"{measurements.source}: {scale}; nothing was identified "
+                               "(--accept-implausible fits these data anyway)")
     known = robot.known if options.known is None else options.known
     fix, tracker_noise, qp_solver, tolerance = (options.fix, options.tracker_noise, options.qp_solver,
                                                 options.tolerance)
@@ -140,9 +151,6 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
 
     messages = [f"{name} removed from the model (held at nominal): it {combo}"
                 for name, combo in unknowns.removed]
-    if not report.converged:
-        messages.append(f"the {method} iteration did not converge in {report.iterations} iterations "
-                        f"(weighted sum of squares {cost:.6g}); the estimates may be inaccurate")
     for name in unknowns.parameter_names:
         if name in at_bound:
             lo, hi = all_bounds[name]
@@ -163,6 +171,24 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
         if message:
             messages.insert(0, message)
 
+    # Plausibility: a mistake in the data fitted "well" by an absurd geometry is an error.
+    plausibility = assess_fit(robot, deviations, final.tool_points, converged=report.converged,
+                              iterations=report.iterations, sigma=unc.sigma, known=known,
+                              length_scale=length_scale,
+                              half_widths={n: float(unc.half_width[unknowns.index(n)])
+                                           for n in unknowns.parameter_names})
+    if not plausibility.plausible:
+        registration = f" ({messages[0]})" if messages and "--known base" in messages[0] else ""
+        if not options.accept_implausible:
+            raise ImplausibleError(f"{measurements.source}: not a plausible calibration of {robot.name}: "
+                                   f"{plausibility.summary()}{registration}; nothing was written "
+                                   "(--accept-implausible keeps it, marked plausible: false)", plausibility)
+        messages.insert(0, f"IMPLAUSIBLE calibration kept because of --accept-implausible (plausible: false "
+                           f"in the report): {plausibility.summary(max_problems=10)}")
+    noise = tracker_noise_warning(unc.sigma, unc.chi2_dof, tracker_noise, options.noise_warning_ratio)
+    if noise:
+        messages.append(noise)
+
     result = IdentificationResult(
         robot=robot, unknowns=unknowns, estimate=x, deviations=deviations,
         tool_points=final.tool_points.copy(),
@@ -174,7 +200,7 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
         step_iterations=(report.step1_iterations, report.step2_iterations),
         condition=unc.condition, correlated=correlated, warnings=messages, t95=unc.t95,
         known=tuple(known), fix=fix, bounds=all_bounds, tracker_noise=tracker_noise,
-        state=final, problem=problem, options=options,
+        state=final, problem=problem, options=options, plausibility=plausibility,
     )
     if options.sampling:
         from model.progress import Progress

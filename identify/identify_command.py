@@ -55,6 +55,7 @@ def identify_options(args, robot):
         qp_solver=args.qp_solver,
         tracker_noise=parse_tracker_noise(args.tracker_noise) if args.tracker_noise else None,
         sampling=args.sampling,
+        accept_implausible=args.accept_implausible,
     )
 
 

@@ -67,6 +67,16 @@ class IdentifyOptions:
         no ``"before"`` (for Monte-Carlo loops that only need the estimates).
     residual_analysis : bool
         Analyse the residuals (``residuals["before"]``, ``residuals["after"]``).
+    accept_implausible : bool
+        Keep a data set or a fit that fails the plausibility checks
+        (:mod:`identify.plausibility`: length scale, convergence, deviations
+        against the robot file's ``plausible`` limits), with a warning and
+        ``plausibility.plausible = False``; otherwise it is an
+        :class:`~identify.plausibility.ImplausibleError`.
+    noise_warning_ratio : float
+        Warn (pointing to ``python -m identify compare``) when sigma exceeds
+        this many times a typical tracker's 0.01 mm, or chi2/dof its square
+        under ``tracker_noise``.
     """
 
     known: tuple | None = None
@@ -85,6 +95,8 @@ class IdentifyOptions:
     registration_ratio: float = 10.0
     before: bool = True
     residual_analysis: bool = True
+    accept_implausible: bool = False
+    noise_warning_ratio: float = 8.0
 
     def __post_init__(self):
         from model.unknowns import parse_known

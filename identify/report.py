@@ -112,6 +112,7 @@ def result_document(result, robot=None, *, validation=None, source=None, extra=N
         "residuals": residuals,
         "iterations": int(result.iterations),
         "converged": bool(result.converged),
+        "plausible": bool(result.plausibility.plausible) if result.plausibility is not None else True,
         "method": result.method,
         "covariance": {"names": list(u.names), "matrix": [_floats(row) for row in result.covariance]},
         "at_bound": sorted(result.at_bound, key=u.names.index),
@@ -124,6 +125,8 @@ def result_document(result, robot=None, *, validation=None, source=None, extra=N
         "condition": float(result.condition) if np.isfinite(result.condition) else None,
         "warnings": list(result.warnings),
     }
+    if result.plausibility is not None:
+        document["plausibility"] = result.plausibility.as_dict()
     if result.method == "two-step":
         document["step_iterations"] = {"step1": int(result.step_iterations[0]),
                                        "step2": int(result.step_iterations[1])}

@@ -64,6 +64,9 @@ class IdentificationResult:
     sampling : SamplingResult or None
     options : IdentifyOptions or None
         The settings of the fit (:mod:`identify.options`).
+    plausibility : Plausibility or None
+        The plausibility checks (:mod:`identify.plausibility`); ``plausible``
+        is False only when the options accepted an implausible fit.
     """
 
     robot: object
@@ -99,6 +102,7 @@ class IdentificationResult:
     state: object = field(default=None, repr=False)
     problem: object = field(default=None, repr=False)
     options: object = None
+    plausibility: object = None
 
     @property
     def names(self):

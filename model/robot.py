@@ -46,6 +46,10 @@ class Robot:
     reduced_for_points : int or None
         Number of tool points for which the parameter set was reduced (the
         irreducible set depends on it); the file's ``tool_points`` must have as many.
+    plausible : dict or None
+        The robot file's ``plausible`` table: largest deviations a manufactured
+        robot of this model shows (``length_mm``, ``angle_deg``,
+        ``joint_offset_deg``); None: the defaults of :mod:`identify.plausibility`.
     """
 
     name: str
@@ -60,6 +64,7 @@ class Robot:
     nongeometric: object = None
     imported: dict | None = None
     reduced_for_points: int | None = None
+    plausible: dict | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     #: Configurations evaluated together: enough to amortise Python's overhead,
@@ -213,7 +218,8 @@ class Robot:
                       tool_points=self.tool_points, tcp=self.tcp, test_pose=self.test_pose,
                       workcell=self.workcell, known=self.known, source=self.source,
                       nongeometric=self.nongeometric)
-        fields.update(imported=self.imported, reduced_for_points=self.reduced_for_points)
+        fields.update(imported=self.imported, reduced_for_points=self.reduced_for_points,
+                      plausible=self.plausible)
         fields.update(changes)
         return Robot(**fields)
 

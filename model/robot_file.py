@@ -19,7 +19,7 @@ BUILT_IN_ROBOTS = ("kr270", "planar2r")
 _TOP_KEYS = {
     "schema_version", "name", "description", "known", "tool_points", "tcp",
     "test_pose", "workcell", "chain", "nongeometric",
-    "imported", "reduced_for_points",
+    "imported", "reduced_for_points", "plausible",
 }
 _NONGEOMETRIC_KEYS = {"gravity", "harmonics", "masses", "payload", "gravity_direction", "values", "bounds"}
 _ELEMENT_KEYS = {"T", "value", "joint", "direction", "limits", "param", "bounds", "source"}
@@ -214,16 +214,43 @@ def robot_from_dict(document, source="<robot>"):
     if "nongeometric" in document:
         nongeometric = _nongeometric(source, document["nongeometric"], tuple(chain), n_joints)
     imported, reduced_for_points = _import_keys(source, document, len(tool_points))
+    plausible = None
+    if "plausible" in document:
+        plausible = _plausible(source, document["plausible"])
     robot = Robot(
         name=name, description=description, chain=tuple(chain), tool_points=tool_points,
         tcp=tcp, test_pose=test_pose, workcell=workcell, known=tuple(known), source=source,
         nongeometric=nongeometric, imported=imported, reduced_for_points=reduced_for_points,
+        plausible=plausible,
     )
     clash = set(robot.geometric_parameter_names) & set(robot.nongeometric_parameter_names)
     if clash:
         raise RobotFileError(source, "nongeometric", f"parameter name {sorted(clash)[0]!r} is also a chain "
                                                      "parameter; rename the chain's")
     return robot
+
+
+#: keys of the ``plausible`` table (identify.plausibility gives their defaults and meaning).
+_PLAUSIBLE_KEYS = ("length_mm", "angle_deg", "joint_offset_deg")
+
+
+def _plausible(source, raw):
+    """``plausible = {length_mm = 10.0, angle_deg = 2.0, joint_offset_deg = 5.0}``: positive limits."""
+    if not isinstance(raw, dict):
+        raise RobotFileError(source, "plausible", "expected { length_mm = 10.0, angle_deg = 2.0, "
+                                                  "joint_offset_deg = 5.0 }")
+    unknown = set(raw) - set(_PLAUSIBLE_KEYS)
+    if unknown:
+        raise RobotFileError(source, f"plausible.{sorted(unknown)[0]}",
+                             f"unknown key; allowed: {', '.join(_PLAUSIBLE_KEYS)}")
+    out = {}
+    for key in _PLAUSIBLE_KEYS:
+        if key in raw:
+            v = _number(source, f"plausible.{key}", raw[key])
+            if not v > 0:
+                raise RobotFileError(source, f"plausible.{key}", f"expected a limit > 0, got {raw[key]!r}")
+            out[key] = v
+    return out
 
 
 def _joint_index(source, key, x, n_joints):
@@ -397,6 +424,8 @@ def robot_to_dict(robot):
         document["reduced_for_points"] = int(robot.reduced_for_points)
     if robot.imported is not None:
         document["imported"] = dict(robot.imported)
+    if robot.plausible is not None:
+        document["plausible"] = {k: float(v) for k, v in robot.plausible.items()}
     document["chain"] = chain
     if robot.nongeometric is not None:
         document["nongeometric"] = nongeometric_to_dict(robot.nongeometric)

@@ -194,15 +194,19 @@ def test_bad_bounds_files_name_the_file(tmp_path, capsys, meas_csv):
         assert not (tmp_path / "r.json").exists()
 
 
-def test_suspicious_joints_give_a_warning_line_and_still_identify(tmp_path, capsys, data, kr270):
-    m = data[0]
-    q = m.q.copy()
-    q[0, 1] = -145.5   # just outside q2's limits [-145, 0]
+def test_suspicious_joints_give_a_warning_line_and_still_identify(tmp_path, capsys, kr270):
+    # The robot really was at q2 = -145.5 (just outside q2's limits [-145, 0]) and was measured
+    # there: a warning, and a calibration (the data are consistent).
+    from test_identify_support import feasible_configurations
+
+    rng = np.random.default_rng(50)
+    q = feasible_configurations(kr270, 18, rng)
+    q[0, 1] = -145.5
+    m, _ = simulate_measurements(kr270, rng, q=q, sigma=0.01, n_stations=2)
     path = tmp_path / "meas.csv"
-    path.write_text(measurements_to_csv(type(m)(m.config_ids, q, m.station_ids, m.config, m.point,
-                                                m.station, m.xyz, has_station_column=True)))
+    path.write_text(measurements_to_csv(m))
     status, out, err = _run(capsys, [path, "-o", tmp_path / "r.json"])
-    assert status == 0
+    assert status == 0, err
     warn = [line for line in err.splitlines() if "warning" in line]
     assert len(warn) == 1 and "q2 = -145.5 outside its limits [-145, 0]" in warn[0]
     assert warn[0].startswith("python -m identify: warning: ")
@@ -229,17 +233,22 @@ def test_benchmark_scripts_are_named_unlike_any_module_and_run_without_a_path_wo
     assert "Timing of identification" in done.stdout
 
 
-def test_known_base_with_data_far_from_the_base_frame_is_legal_but_warns(tmp_path, capsys, meas_csv):
+def test_known_base_with_data_far_from_the_base_frame_is_an_error_that_says_why(tmp_path, capsys, meas_csv):
     # The fixture's stations are metres from the robot base: with --known base nothing can explain
-    # the data (sigma of metres), yet the run is legal; one stderr line says why and what to do.
+    # the data (sigma of metres). Issue 15: that is no calibration, exit 2 and nothing written; the
+    # one line says why (not registered to the base frame) and what to do (remove --known base).
     status, out, err = _run(capsys, [meas_csv, "--known", "base", "-o", tmp_path / "r.json"])
+    assert status == 2 and len(err.splitlines()) == 1, err
+    assert "not a plausible calibration" in err and "remove --known base" in err and "registered" in err
+    assert not (tmp_path / "r.json").exists()
+    # Accepted on purpose: exit 0, loud warnings, marked in result.json.
+    status, out, err = _run(capsys, [meas_csv, "--known", "base", "--accept-implausible", "-o", tmp_path / "r.json"])
     assert status == 0, err
     doc = json.loads((tmp_path / "r.json").read_text())
-    assert doc["sigma"] > 100.0
-    warn = [line for line in err.splitlines() if "registered" in line]
+    assert doc["sigma"] > 100.0 and doc["plausible"] is False
+    warn = [line for line in err.splitlines() if "registered" in line and "IMPLAUSIBLE" not in line]
     assert len(warn) == 1
     assert warn[0].startswith("python -m identify: warning: with --known base the fit leaves sigma ")
-    assert "remove --known base" in warn[0]
     assert warn[0][len("python -m identify: warning: "):] in doc["warnings"]
 
 

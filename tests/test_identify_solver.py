@@ -6,6 +6,7 @@ import qpsolvers
 
 import model
 from identify import identify
+from identify.plausibility import ImplausibleError
 from model.errors import IdentifiabilityError, UserError
 from model.unknowns import Unknowns
 from test_identify_support import feasible_configurations, simulate_measurements
@@ -254,11 +255,13 @@ def test_known_base_with_unregistered_data_warns_and_registered_noisy_data_do_no
     # deviations' effect (mm). Registered data with 2 mm noise also give sigma > 1 mm, yet a free
     # station explains them no better: no registration warning there.
     m, _ = simulate_measurements(kr270, np.random.default_rng(30), n_configs=18, sigma=0.01)
-    result = identify(kr270, m, known=("base",))
-    assert result.sigma > 100.0
-    warn = [w for w in result.warnings if "registered" in w]
+    with pytest.raises(ImplausibleError, match="remove --known base"):
+        identify(kr270, m, known=("base",))
+    result = identify(kr270, m, known=("base",), accept_implausible=True)
+    assert result.sigma > 100.0 and not result.plausibility.plausible
+    warn = [w for w in result.warnings if "registered" in w and "IMPLAUSIBLE" not in w]
     assert len(warn) == 1 and "remove --known base" in warn[0] and "\n" not in warn[0]
-    assert result.warnings[0] == warn[0]
+    assert result.warnings[1] == warn[0]
     registered, _ = simulate_measurements(kr270, np.random.default_rng(31), n_configs=30, sigma=2.0,
                                           base_known=True)
     noisy = identify(kr270, registered, known=("base",))
