@@ -49,6 +49,12 @@ def get_argument_parser():
     d.add_argument("--tradeoff", action="store_true", help="print rho0 against the number of distinct poses M")
     d.add_argument("--target-rho0", type=float, default=None, metavar="MM",
                    help="report the smallest N whose plan reaches this rho0 [mm]")
+    d.add_argument("--joint-margin", type=float, default=2.0, metavar="D",
+                   help="keep every pose this far inside the joint limits, deg (mm for prismatic joints); default 2")
+    d.add_argument("--workcell-margin", type=float, default=0.0, metavar="MM",
+                   help="keep the reference points this far inside the work-cell box [mm]; default 0")
+    d.add_argument("--tracker", action="append", default=None, metavar="X,Y,Z",
+                   help="tracker placement in the robot base frame [mm]; repeat for several placements")
     d.add_argument("-o", "--output", default="plan.csv", metavar="plan.csv", help="plan file to write (default plan.csv)")
     d.add_argument("--report", default="design.json", metavar="design.json", help="report to write (default design.json)")
     d.add_argument("--html", default=None, metavar="FILE", help="also write a self-contained HTML report")
@@ -75,7 +81,8 @@ def get_argument_parser():
     s.add_argument("--nongeometric-std", default=None, metavar="DEG",
                    help="spread of the drawn non-geometric terms: harmonic amplitude and largest gravity "
                         "deflection std (deg, default 0.01)")
-    s.add_argument("--stations", type=int, default=1, metavar="N", help="number of tracker stations (default 1)")
+    s.add_argument("--stations", type=int, default=None, metavar="N",
+                   help="number of tracker stations (default 1; a plan with a station column fixes them)")
     s.add_argument("--missing", type=float, default=0.0, metavar="FRACTION", help="fraction of points not visible")
     s.add_argument("--truth", default=None, metavar="truth.json", help="write the true values here")
     return parser

@@ -4,7 +4,9 @@ r"""Candidate poses for design: quasi-random within the joint limits, inside the
     q = q^{\min} + u \odot (q^{\max} - q^{\min}), \quad u \in [0, 1)^{n}\ \text{(scrambled Sobol)},
     \qquad p^{\min} \le p_j(q) \le p^{\max}\ \ \forall j
 
-(the paper's Tables 4 and 5: every reference point in the work-cell box).
+(the paper's Tables 4 and 5: every reference point in the work-cell box); with a
+:class:`~doe.feasibility.Feasibility`, the limits less the joint margin, the box
+less its margin, clear of the keep-out boxes, and seen by some tracker.
 Or the user's own candidates from a CSV file with columns ``q1..qN``.
 """
 
@@ -17,16 +19,19 @@ from model.errors import DataFileError, UserError
 __all__ = ["generate_candidates", "read_candidates", "feasible"]
 
 
-def feasible(robot, q):
-    """Within the joint limits and every reference point in the work-cell box: bool array (K,).
+def feasible(robot, q, feasibility=None):
+    """Within the joint limits and every reference point in the work-cell box: bool array (K,)
+    (with ``feasibility``: :meth:`doe.feasibility.Feasibility.admissible`).
 
     q : array, shape (K, n_joints), [deg or mm]
     """
     q = robot.check_joints(q)
+    if feasibility is not None:
+        return feasibility.admissible(q)
     return robot.within_limits(q) & robot.within_workcell(q)
 
 
-def generate_candidates(robot, K, seed=0, *, method="sobol", max_draws=None):
+def generate_candidates(robot, K, seed=0, *, method="sobol", max_draws=None, feasibility=None):
     """K feasible quasi-random candidate poses.
 
     Scrambled Sobol (or Halton) points in the box of joint limits, kept when
@@ -43,6 +48,8 @@ def generate_candidates(robot, K, seed=0, *, method="sobol", max_draws=None):
     method : {"sobol", "halton"}
     max_draws : int, optional
         Give up after this many draws (default ``max(100 K, 10**6)``).
+    feasibility : doe.feasibility.Feasibility, optional
+        Margins, keep-out boxes and visibility the candidates must meet.
 
     Returns
     -------
@@ -53,7 +60,7 @@ def generate_candidates(robot, K, seed=0, *, method="sobol", max_draws=None):
     K = int(K)
     if K < 1:
         raise UserError(f"--candidates {K}: expected a positive number of candidate poses")
-    lim = robot.joint_limits
+    lim = robot.joint_limits if feasibility is None else feasibility.joint_limits
     n = robot.n_joints
     if method not in ("sobol", "halton"):
         raise ValueError(f"method {method!r}: expected 'sobol' or 'halton'")
@@ -66,14 +73,17 @@ def generate_candidates(robot, K, seed=0, *, method="sobol", max_draws=None):
     kept, n_kept, drawn, fraction = [], 0, 0, 1.0
     while n_kept < K:
         if drawn >= max_draws:
-            raise UserError(f"robot {robot.name}: only {n_kept} of {drawn} quasi-random poses put every "
-                            f"reference point inside the work-cell box; check the box and the joint limits")
+            what = ("put every reference point inside the work-cell box" if feasibility is None else
+                    "meet the margins, the work-cell box and the keep-out boxes"
+                    + (" and show a point to a tracker" if feasibility.has_trackers else ""))
+            raise UserError(f"robot {robot.name}: only {n_kept} of {drawn} quasi-random poses {what}; "
+                            "check the box, the keep-out boxes, the trackers and the joint limits")
         want = (K - n_kept) / max(fraction, 1e-3) * 1.1 + 16
         # Sobol points keep their balance in powers of two.
         m = int(2 ** math.ceil(math.log2(want))) if method == "sobol" else int(want)
         u = engine.random(m)
         q = lim[:, 0] + u * (lim[:, 1] - lim[:, 0])
-        ok = robot.within_workcell(q)
+        ok = robot.within_workcell(q) if feasibility is None else feasibility.admissible(q)
         drawn += m
         kept.append(q[ok])
         n_kept += int(ok.sum())

@@ -76,6 +76,7 @@ def run(args):
     from model.unknowns import parse_known
 
     from .candidates import read_candidates
+    from .feasibility import Feasibility, parse_tracker
     from .optimal_design import design, smallest_measurements, tradeoff
     from .plan import plan_to_csv
     from .result import design_document
@@ -108,10 +109,13 @@ def run(args):
 
     from model.progress import Progress
 
+    feasibility = Feasibility.build(robot, joint_margin=args.joint_margin, workcell_margin=args.workcell_margin,
+                                    trackers=[parse_tracker(t) for t in (args.tracker or [])])
     with Progress(label="doe design") as progress:
         result = design(robot, test_poses=test_poses, measurements=args.measurements, poses=args.poses,
                         sigma=args.sigma, candidates=candidates, seed=args.seed, known=known, fix=fix,
-                        criterion=args.criterion, candidates_source=candidates_source, progress=progress)
+                        criterion=args.criterion, candidates_source=candidates_source, progress=progress,
+                        feasibility=feasibility)
     doc = design_document(result)
     printed = summary_lines(result)
     for line in printed:

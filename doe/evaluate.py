@@ -77,14 +77,25 @@ class EvaluationResult:
         return float(np.sqrt(np.nanmean(self.uncompensated ** 2)))
 
 
-def predicted_rho0(robot, plan, test_poses, sigma, *, known=None, fix=(), stations=1):
-    """SPEC's rho0 [mm] of ``plan`` at ``test_poses`` (K0, n_joints) [deg], noise ``sigma`` [mm]."""
-    station_ids = tuple(f"S{s}" for s in range(1, stations + 1))
-    unknowns = Unknowns.build(robot, known=known, fix=fix, station_ids=station_ids)
-    return plan_rho0(robot, plan.q, plan.repeats, unknowns, np.atleast_2d(test_poses), sigma)
+def _plan_unknowns(robot, plan, known, fix, stations):
+    """Unknowns of a plan's data: the plan's own stations when it has them; with them the
+    station index and measured points of each pose (else None, None)."""
+    if plan.has_stations:
+        unknowns = Unknowns.build(robot, known=known, fix=fix, station_ids=plan.station_ids)
+        return unknowns, plan.station_index(), plan.visible(robot.n_points)
+    station_ids = tuple(f"S{s}" for s in range(1, (stations or 1) + 1))
+    return Unknowns.build(robot, known=known, fix=fix, station_ids=station_ids), None, None
 
 
-def unidentifiable_plan_error(robot, plan, *, known=None, fix=(), stations=1, source="the plan",
+def predicted_rho0(robot, plan, test_poses, sigma, *, known=None, fix=(), stations=None):
+    """SPEC's rho0 [mm] of ``plan`` at ``test_poses`` (K0, n_joints) [deg], noise ``sigma`` [mm]
+    (a plan with stations: each pose from its station, only its visible points)."""
+    unknowns, station, visible = _plan_unknowns(robot, plan, known, fix, stations)
+    return plan_rho0(robot, plan.q, plan.repeats, unknowns, np.atleast_2d(test_poses), sigma,
+                     station=station, visible=visible)
+
+
+def unidentifiable_plan_error(robot, plan, *, known=None, fix=(), stations=None, source="the plan",
                               rank_rtol=1e-7):
     r"""The :class:`IdentifiabilityError` of a plan whose rho0 is infinite, naming the unknowns.
 
@@ -110,9 +121,9 @@ def unidentifiable_plan_error(robot, plan, *, known=None, fix=(), stations=1, so
 
     from .information import measurement_rows
 
-    station_ids = tuple(f"S{s}" for s in range(1, stations + 1))
-    unknowns = Unknowns.build(robot, known=known, fix=fix, station_ids=station_ids)
-    F = measurement_rows(robot, plan.q, unknowns).reshape(-1, unknowns.size)
+    unknowns, station, visible = _plan_unknowns(robot, plan, known, fix, stations)
+    F = measurement_rows(robot, plan.q, unknowns, station=station, visible=visible).reshape(-1, unknowns.size)
+    F = F[np.any(F != 0, axis=1)]
     short = (f": {F.shape[0]} distinct equations for {unknowns.size} unknowns"
              if F.shape[0] < unknowns.size else "")
     where = f"{source} ({plan.measurements} measurements, {plan.poses} poses{short})"
@@ -171,7 +182,7 @@ def _tcp(robot, q):
 
 
 def monte_carlo_trial(robot, plan, test_poses, *, rng, sigma, known=None, fix=(),
-                      deviation_std=DEFAULT_DEVIATION_STD, stations=1, position_only=None,
+                      deviation_std=DEFAULT_DEVIATION_STD, stations=None, position_only=None,
                       identifier=None):
     r"""One simulated calibration: compensated and uncompensated TCP errors at the test poses.
 
@@ -216,7 +227,7 @@ def ProgressBar(total, label="Monte Carlo", stream=None):
 
 
 def evaluate(robot, plan, *, test_poses=None, sigma=0.01, known=None, fix=(), trials=0, seed=0,
-             deviation_std=DEFAULT_DEVIATION_STD, stations=1, identifier=None, progress=None,
+             deviation_std=DEFAULT_DEVIATION_STD, stations=None, identifier=None, progress=None,
              source="the plan"):
     r"""Predicted rho0 of ``plan`` and, with ``trials``, its Monte-Carlo estimate.
 

@@ -123,15 +123,25 @@ def check_candidates(robot, unknowns, q, F, *, source="the candidates", hint="gi
                                f"{unknowns.size}); {hint}", unknowns.names)
 
 
-def _rows_scaled(robot, q, unknowns, scale=None, chunk=16384):
-    """Measurement rows of many configurations, computed in blocks: (K, rows, n_x), optionally scaled."""
+def _rows_scaled(robot, q, unknowns, scale=None, chunk=16384, station=None, visible=None):
+    """Measurement rows of many configurations, computed in blocks: (K, rows, n_x), optionally scaled
+    (``station``, ``visible``: see :func:`doe.information.measurement_rows`)."""
     q = robot.check_joints(q)
     K = q.shape[0]
-    first = measurement_rows(robot, q[:min(chunk, K)], unknowns)
+
+    def block(a, b):
+        kw = {}
+        if station is not None:
+            kw["station"] = station[a:b]
+        if visible is not None:
+            kw["visible"] = visible[a:b]
+        return measurement_rows(robot, q[a:b], unknowns, **kw)
+
+    first = block(0, min(chunk, K))
     out = np.empty((K,) + first.shape[1:])
     out[:first.shape[0]] = first
     for start in range(chunk, K, chunk):
-        out[start:start + chunk] = measurement_rows(robot, q[start:start + chunk], unknowns)
+        out[start:start + chunk] = block(start, start + chunk)
     if scale is not None:
         out *= scale
     return out
@@ -158,12 +168,23 @@ class DesignSpace:
     rows : array, shape (K, rows, n_x), [mm per unit], optional
         Unscaled measurement rows of the candidates when already computed
         (:func:`build_design_space`); the space scales them in place.
+    feasibility : doe.feasibility.Feasibility, optional
+        Constraints the refinement keeps (default: joint limits and work-cell box alone).
+    station : int array (K,), optional
+        Tracker placement of each candidate (with ``feasibility.trackers``).
+    visible : bool array (K, n_points), optional
+        The points each candidate shows its tracker.
     """
 
     def __init__(self, robot, unknowns, candidates, test_poses, sigma, *, pool_size=300, spread_size=200,
-                 seed=0, rows=None):
+                 seed=0, rows=None, feasibility=None, station=None, visible=None):
+        from .feasibility import Feasibility
+
         self.robot = robot
         self.unknowns = unknowns
+        self.feasibility = Feasibility.build(robot, joint_margin=0.0) if feasibility is None else feasibility
+        self.station = None if station is None else np.asarray(station, dtype=int)
+        self.visible = None if visible is None else np.asarray(visible, dtype=bool)
         self.q = robot.check_joints(candidates)
         self.test_poses = robot.check_joints(test_poses)
         self.sigma = float(sigma)
@@ -171,7 +192,8 @@ class DesignSpace:
         self.spread_size = spread_size
         self.seed = seed
         self._pools = {}
-        F = _rows_scaled(robot, self.q, unknowns) if rows is None else rows
+        F = (_rows_scaled(robot, self.q, unknowns, station=self.station, visible=self.visible)
+             if rows is None else rows)
         self.scale = column_scale(F)
         F *= self.scale
         self.F = F
@@ -231,9 +253,31 @@ class DesignSpace:
         return exact_design(self.F[pool], pool, rd.weights[pool], self.criterion(name), N, poses=poses,
                             all_starts=all_starts)
 
-    def rho0(self, q, repeats):
-        """rho0 [mm] of poses q (m, n_joints) with repeats (m,)."""
-        return plan_rho0(self.robot, q, repeats, self.unknowns, self.test_poses, self.sigma)
+    def rho0(self, q, repeats=None, station=None, visible=None):
+        """rho0 [mm] of a :class:`~doe.plan.Plan`, or of poses q (m, n_joints) with repeats (m,)
+        (and stations, visible points: :func:`doe.information.measurement_rows`)."""
+        if isinstance(q, Plan):
+            q, repeats, station, visible = self._plan_rows_args(q)
+        return plan_rho0(self.robot, q, repeats, self.unknowns, self.test_poses, self.sigma,
+                         station=station, visible=visible)
+
+    def _plan_rows_args(self, plan):
+        if not plan.has_stations:
+            return plan.q, plan.repeats, None, None
+        ids = self.unknowns.station_ids or self.feasibility.station_ids
+        station = np.array([ids.index(s) for s in plan.stations], dtype=int)
+        return plan.q, plan.repeats, station, plan.visible(self.robot.n_points)
+
+    def _make_plan(self, q, repeats, indices):
+        """Plan of poses q with repeats; with trackers, the stations and points of candidates ``indices``."""
+        q = q + 0.0                                                     # + 0.0: no -0 in files
+        repeats = np.asarray(repeats).astype(int)
+        if not self.feasibility.has_trackers:
+            return Plan(q, repeats)
+        ids = self.feasibility.station_ids
+        stations = tuple(ids[s] for s in self.station[indices])
+        trackers = {sid: self.feasibility.trackers[s] for s, sid in enumerate(ids)}
+        return Plan(q, repeats, (), stations, trackers, self.visible[indices].copy())
 
     def plan(self, name, N, poses=None, refine=True, refine_starts=2):
         """Exact plan of criterion ``name``, refined; returns (Plan, unrefined rho0, refined flag).
@@ -252,14 +296,18 @@ class DesignSpace:
             q = self.q[ex.indices]
             value, refined = ex.value, False
             if refine:
-                rp = refine_poses(self.robot, self.unknowns, q, ex.repeats, crit, self.scale)
+                kw = {}
+                if self.station is not None:
+                    kw = {"station": self.station[ex.indices], "visible": self.visible[ex.indices]}
+                rp = refine_poses(self.robot, self.unknowns, q, ex.repeats, crit, self.scale,
+                                  feasibility=self.feasibility, **kw)
                 if rp.accepted:
                     q, value, refined = rp.q, rp.value, True
             if best is None or value < best[0]:
                 best = (value, q, ex, refined)
         _, q, ex, refined = best
-        unrefined = self.rho0(self.q[ex.indices], ex.repeats)
-        return Plan(q + 0.0, ex.repeats.astype(int)), unrefined, refined   # + 0.0: no -0 in files
+        unrefined = self.rho0(self._make_plan(self.q[ex.indices], ex.repeats, ex.indices))
+        return self._make_plan(q, ex.repeats, ex.indices), unrefined, refined
 
     def random_rho0(self, N, n_plans=100, seed=0):
         """Median rho0 [mm] of ``n_plans`` plans of N candidates drawn uniformly."""
@@ -276,7 +324,8 @@ class DesignSpace:
     def plan_criteria(self, plan):
         """D, A, E of the pi block of M^-1 (SPEC units, sigma = 1) and the condition number of the
         column-scaled M of a plan."""
-        F = _rows_scaled(self.robot, plan.q, self.unknowns, self.scale)
+        q, _, station, visible = self._plan_rows_args(plan)
+        F = _rows_scaled(self.robot, q, self.unknowns, self.scale, station=station, visible=visible)
         M = np.einsum("i,ira,irb->ab", plan.repeats.astype(float), F, F)
         return {"D": float(self.criterion("D").spec_value(M)),
                 "A": float(self.criterion("A").value(M)),
@@ -315,9 +364,10 @@ def _test_poses(robot, test_poses):
 
 def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01,
                        candidates=10000, seed=0, known=None, fix=(), criterion="test-pose",
-                       candidates_source=None):
+                       candidates_source=None, feasibility=None):
     """Validate the inputs and build the :class:`DesignSpace` (see :func:`design`)."""
     from .correctable import check_test_poses
+    from .feasibility import Feasibility
 
     from model.identifiability import check_identifiability
     from model.robot_file import load_robot
@@ -327,7 +377,9 @@ def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, s
     _check_design_inputs(robot, measurements, poses, sigma, criterion)
     tp = _test_poses(robot, test_poses)
     check_test_poses(robot, tp)            # as doe evaluate: rho0 of a pose compensation rejects is moot
-    unknowns = Unknowns.build(robot, known=known, fix=fix)
+    if feasibility is None:
+        feasibility = Feasibility.build(robot)
+    unknowns = Unknowns.build(robot, known=known, fix=fix, station_ids=feasibility.station_ids)
     if unknowns.n_parameters == 0:
         raise UserError("every robot parameter is fixed: nothing to calibrate")
     report = check_identifiability(robot, unknowns=unknowns)
@@ -341,25 +393,29 @@ def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, s
     if measurements < m_min:
         raise UserError(f"--measurements {measurements} is too few: {reason}")
     if isinstance(candidates, (int, np.integer)):
-        q = generate_candidates(robot, int(candidates), seed)
+        q = generate_candidates(robot, int(candidates), seed, feasibility=feasibility)
         source, hint = candidates_source or f"--candidates {int(candidates)}", "raise --candidates"
     else:
         q = robot.check_joints(candidates)
-        bad = np.flatnonzero(~feasible(robot, q))
+        bad = np.flatnonzero(~feasible(robot, q, feasibility))
         if bad.size:
-            raise UserError(f"candidate {bad[0] + 1} is outside the joint limits or puts a reference "
-                            "point outside the work-cell box")
+            why = feasibility.violation(q[bad[0]]) or "no reference point is visible from any tracker"
+            raise UserError(f"{candidates_source or 'candidates'}: candidate {bad[0] + 1}: {why}")
         source, hint = candidates_source or "the candidates", "give more (or more varied) candidate poses"
     if poses is not None and poses > q.shape[0]:
         raise UserError(f"--poses {poses} exceeds the {q.shape[0]} candidate poses")
-    F = _rows_scaled(robot, q, unknowns)
+    q, station, visible = feasibility.expand(q)
+    if not feasibility.has_trackers:
+        station = visible = None
+    F = _rows_scaled(robot, q, unknowns, station=station, visible=visible)
     check_candidates(robot, unknowns, q, F, source=source, hint=hint)
-    return DesignSpace(robot, unknowns, q, tp, sigma, seed=seed, rows=F)
+    return DesignSpace(robot, unknowns, q, tp, sigma, seed=seed, rows=F, feasibility=feasibility,
+                       station=station, visible=visible)
 
 
 def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, candidates=10000,
            seed=0, known=None, fix=(), criterion="test-pose", refine=True, random_plans=100,
-           candidates_source=None, progress=None):
+           candidates_source=None, progress=None, feasibility=None):
     r"""Design a calibration plan: the poses that minimise rho0 (or D, A, E) for N measurements.
 
     .. math::
@@ -396,6 +452,11 @@ def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, c
         ``--candidates K`` for a number, "the candidates" for an array.
     progress : model.progress.Progress, optional
         Told the name of each stage as it starts (shown on a terminal).
+    feasibility : doe.feasibility.Feasibility, optional
+        Joint and work-cell margins, keep-out boxes, tracker placements; default
+        :meth:`Feasibility.build(robot) <doe.feasibility.Feasibility.build>` (2 deg / 2 mm
+        joint margin, no tracker). With trackers the candidates are (pose, station)
+        pairs, so the design assigns the poses to the placements.
 
     Returns
     -------
@@ -412,7 +473,7 @@ def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, c
     """
     with single_threaded_blas():
         return _design(robot, test_poses, measurements, poses, sigma, candidates, seed, known, fix,
-                       criterion, refine, random_plans, candidates_source, progress)
+                       criterion, refine, random_plans, candidates_source, progress, feasibility)
 
 
 def _stage(progress, name):
@@ -421,12 +482,13 @@ def _stage(progress, name):
 
 
 def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, known, fix, criterion,
-            refine, random_plans, candidates_source, progress=None):
+            refine, random_plans, candidates_source, progress=None, feasibility=None):
     t0 = time.perf_counter()
     _stage(progress, "candidates")
     space = build_design_space(robot, test_poses=test_poses, measurements=measurements, poses=poses,
                                sigma=sigma, candidates=candidates, seed=seed, known=known, fix=fix,
-                               criterion=criterion, candidates_source=candidates_source)
+                               criterion=criterion, candidates_source=candidates_source,
+                               feasibility=feasibility)
     timings = {"build": time.perf_counter() - t0}
     N = int(measurements)
 
@@ -439,12 +501,12 @@ def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, kno
     t = time.perf_counter()
     _stage(progress, "exact plan and refinement")
     plan, unrefined, refined = space.plan(criterion, N, poses, refine=refine)
-    rho0 = space.rho0(plan.q, plan.repeats)
+    rho0 = space.rho0(plan)
     if poses is None and criterion == "test-pose" and N <= space.K:
         # M free: the exchange is a local search that may settle on repeats; N distinct
         # poses is a second start, and the better plan is kept.
         distinct, unrefined_d, refined_d = space.plan(criterion, N, N, refine=refine, refine_starts=1)
-        rho0_d = space.rho0(distinct.q, distinct.repeats)
+        rho0_d = space.rho0(distinct)
         if rho0_d < rho0:
             plan, unrefined, refined, rho0 = distinct, unrefined_d, refined_d, rho0_d
     timings["plan"] = time.perf_counter() - t
@@ -456,7 +518,7 @@ def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, kno
     else:
         space.relaxed("D", method="first-order")
         d_plan, _, _ = space.plan("D", N, poses, refine=refine, refine_starts=1)
-        d_rho0 = space.rho0(d_plan.q, d_plan.repeats)
+        d_rho0 = space.rho0(d_plan)
     rand = space.random_rho0(N, random_plans, seed)
     timings["comparison"] = time.perf_counter() - t
     if not np.isfinite(rho0):
@@ -499,7 +561,7 @@ def tradeoff(result, m_values=None, refine=True, progress=None):
             _stage(progress, f"trade-off m = {m} ({done + 1} of {len(m_values)})")
             plan, _, _ = space.plan(result.criterion, N, m, refine=refine)
             rows.append({"poses": int(m), "repeats": [int(r) for r in plan.repeats],
-                         "rho0": space.rho0(plan.q, plan.repeats), "bound": result.bound})
+                         "rho0": space.rho0(plan), "bound": result.bound})
     return rows
 
 
@@ -535,7 +597,7 @@ def smallest_measurements(result, target_rho0, poses=None, refine=True, max_meas
             _stage(progress, f"plan for N = {n}")
             with single_threaded_blas():
                 plan, _, _ = space.plan(result.criterion, n, poses, refine=refine)
-            cache[n] = (plan, space.rho0(plan.q, plan.repeats))
+            cache[n] = (plan, space.rho0(plan))
         return cache[n][1]
 
     if rho0_of(N) <= target_rho0:

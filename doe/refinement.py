@@ -2,8 +2,8 @@ r"""Continuous refinement of an exact design's poses in joint space.
 
 .. math::
     \min_{q_1..q_m} \log\Phi\Big(\sum_i r_i F_i(q_i)^T F_i(q_i)\Big)
-    \quad\text{s.t.}\quad q^{\min} \le q_i \le q^{\max},\;
-    p^{\min} \le p_j(q_i) \le p^{\max}
+    \quad\text{s.t.}\quad q^{\min} + \delta \le q_i \le q^{\max} - \delta,\;
+    g(q_i) \ge 0
 
 (the paper's gradient stage, Section 7.2), with the repeats :math:`r_i` fixed.
 The gradient is
@@ -13,9 +13,17 @@ The gradient is
     \frac{\partial F_i}{\partial q_{ik}} \Big\rangle, \qquad G = \frac{\partial\Phi}{\partial M},
 
 with :math:`\partial F_i/\partial q_{ik}` by central differences of the
-measurement Jacobian, all poses and joints in one vectorized call; the
-work-cell constraints use the analytic joint Jacobian of the points.
-A refined plan is accepted only when it is feasible and better.
+measurement Jacobian, all poses and joints in one vectorized call. The
+constraints g are those of :class:`doe.feasibility.Feasibility` (work cell
+less its margin, keep-out boxes for points and link capsules) and, with
+tracker placements, the incidence and line-of-sight margins of the points each
+pose was designed to show; the work-cell rows use the analytic joint Jacobian
+of the points, the others forward differences (one call per joint for all
+poses). Each pose keeps its station and the set of points it shows: the rows
+of the criterion are those points' rows, and a move after which the tracker
+sees a different set (a point lost or gained) is rejected. A refined plan is
+accepted only when it is feasible (checked exactly, not through the
+optimiser's tolerance) and better.
 """
 
 from dataclasses import dataclass
@@ -48,7 +56,8 @@ class RefinedPoses:
     message: str
 
 
-def plan_value_and_gradient(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3):
+def plan_value_and_gradient(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, station=None,
+                            visible=None):
     r"""Criterion of a plan and its gradient with respect to the joints.
 
     .. math::
@@ -66,6 +75,8 @@ def plan_value_and_gradient(robot, unknowns, q, repeats, criterion, scale, *, st
     scale : array, shape (n_x,)
     step : float
         Central-difference step of the measurement rows [deg or mm].
+    station, visible : arrays (m,) and (m, n_points), optional
+        Station index and measured points of each pose (:func:`doe.information.measurement_rows`).
 
     Returns
     -------
@@ -81,7 +92,12 @@ def plan_value_and_gradient(robot, unknowns, q, repeats, criterion, scale, *, st
     eye = np.eye(nj) * step
     qp = (q[:, None, :] + eye[None]).reshape(-1, nj)
     qm = (q[:, None, :] - eye[None]).reshape(-1, nj)
-    rows = measurement_rows(robot, np.concatenate([q, qp, qm]), unknowns)
+    kw = {}
+    if station is not None:
+        kw["station"] = np.concatenate([station, np.repeat(station, nj), np.repeat(station, nj)])
+    if visible is not None:
+        kw["visible"] = np.concatenate([visible, np.repeat(visible, nj, axis=0), np.repeat(visible, nj, axis=0)])
+    rows = measurement_rows(robot, np.concatenate([q, qp, qm]), unknowns, **kw)
     F = rows[:m] * scale
     M = np.einsum("i,ira,irb->ab", r, F, F)
     v = float(criterion.value(M))
@@ -100,7 +116,8 @@ def _log_value(criterion, value):
 
 
 def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, max_iterations=150,
-                 ftol=1e-10, box_margin=1e-6, variable_scale=None, max_condition=1e5):
+                 ftol=1e-10, box_margin=1e-6, variable_scale=None, max_condition=1e5, feasibility=None,
+                 station=None, visible=None):
     """Refine the poses of an exact design under joint-limit and work-cell constraints.
 
     Parameters
@@ -132,6 +149,13 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         determined; their rho0 holds only at the nominal geometry (seen: a 6-pose
         kr270 plan with condition 1e9 predicted 3.5 um and gave 43 um in Monte
         Carlo with 0.5 mm deviations), so such points are not accepted.
+    feasibility : doe.feasibility.Feasibility, optional
+        Margins, keep-out boxes and trackers (default: the joint limits and the
+        work-cell box alone).
+    station : int array (m,), optional
+        Tracker placement of each pose (index into ``feasibility.trackers``).
+    visible : bool array (m, n_points), optional
+        The points each pose shows its tracker; kept unchanged.
 
     Returns
     -------
@@ -139,20 +163,35 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
     """
     from scipy.optimize import minimize
 
+    from .feasibility import Feasibility
+
+    if feasibility is None:
+        feasibility = Feasibility.build(robot, joint_margin=0.0)
     q0 = robot.check_joints(q).copy()
     r = np.asarray(repeats, dtype=float)
     m, nj = q0.shape
-    lim = robot.joint_limits
-    box = robot.workcell
+    lim = feasibility.joint_limits
+    box = feasibility.workcell
+    tracked = feasibility.has_trackers
+    if tracked:
+        station = np.zeros(m, dtype=int) if station is None else np.asarray(station, dtype=int)
+        visible = feasibility.visible(q0, station) if visible is None else np.asarray(visible, dtype=bool)
+    rows_kw = {"station": station, "visible": visible} if tracked else {}
 
     def rows(qq):
-        return measurement_rows(robot, qq, unknowns) * scale
+        return measurement_rows(robot, qq, unknowns, **rows_kw) * scale
 
     def information_of(F):
         return np.einsum("i,ira,irb->ab", r, F, F)
 
     def value_of(qq):
         return float(criterion.value(information_of(rows(qq))))
+
+    def feasible(qq):
+        """Exact checks: margins, work cell, keep-out, and the same visible points."""
+        if not np.all(feasibility.feasible(qq)):
+            return False
+        return not tracked or np.array_equal(feasibility.visible(qq, station), visible)
 
     start_value = value_of(q0)
     condition_limit = max(max_condition, condition_number(information_of(rows(q0))))
@@ -168,19 +207,20 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
 
     def objective(x):
         qq = (x * vs).reshape(m, nj)
-        v, grad = plan_value_and_gradient(robot, unknowns, qq, r, criterion, scale, step=step)
+        v, grad = plan_value_and_gradient(robot, unknowns, qq, r, criterion, scale, step=step, **rows_kw)
         if not np.isfinite(v):
             return 1e3, np.zeros_like(x)
         f = _log_value(criterion, v)
         df = grad / criterion.p if criterion.name == "D" else grad / v
-        if (v < best["value"] and np.all(robot.within_limits(qq)) and np.all(robot.within_workcell(qq))
-                and well_conditioned(qq)):
-            # x * vs can overshoot a limit by rounding (1e-13 deg): store the clipped poses.
-            best["value"], best["q"] = v, np.clip(qq, lim[:, 0], lim[:, 1])
+        if v < best["value"]:
+            # x * vs can overshoot a limit by rounding (1e-13 deg): check and store the clipped poses.
+            qc = np.clip(qq, lim[:, 0], lim[:, 1])
+            if feasible(qc) and well_conditioned(qc):
+                best["value"], best["q"] = v, qc
         return f, df.ravel() * vs
 
     bounds = list(zip(np.tile(lim[:, 0], m) / vs, np.tile(lim[:, 1], m) / vs))
-    constraints = ()
+    constraints = []
     if box is not None:
         lo, hi = box[0] + box_margin, box[1] - box_margin
         n_pts = robot.n_points
@@ -196,7 +236,9 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
             full = full.reshape(m * n_pts * 3, m * nj) * vs
             return np.vstack([full, -full]) / 1000.0
 
-        constraints = ({"type": "ineq", "fun": box_values, "jac": box_jacobian},)
+        constraints.append({"type": "ineq", "fun": box_values, "jac": box_jacobian})
+    if feasibility.keep_out or tracked:
+        constraints.append(_clearance_constraint(feasibility, m, nj, vs, station, visible, box_margin))
     x0 = q0.ravel() / vs
     try:
         if constraints:
@@ -209,8 +251,7 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         return RefinedPoses(q0, start_value, start_value, False, 0, f"optimiser failed: {e}")
     # The optimiser's iterates are not monotone: keep the best feasible point it evaluated.
     q_end = np.clip((res.x * vs).reshape(m, nj), lim[:, 0], lim[:, 1])
-    if (np.all(robot.within_limits(q_end)) and np.all(robot.within_workcell(q_end))
-            and well_conditioned(q_end)):
+    if feasible(q_end) and well_conditioned(q_end):
         v_end = value_of(q_end)
         if np.isfinite(v_end) and v_end < best["value"]:
             best["value"], best["q"] = v_end, q_end
@@ -218,3 +259,43 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         return RefinedPoses(best["q"], best["value"], start_value, True, int(res.nit), str(res.message))
     return RefinedPoses(q0, start_value, start_value, False, int(res.nit),
                         f"no feasible improvement ({res.message})")
+
+
+def _clearance_constraint(feasibility, m, nj, vs, station, visible, margin, step=1e-4):
+    r"""SLSQP inequality :math:`g(q) \ge 0` of the keep-out clearances and, with trackers, the
+    incidence and line-of-sight margins of the points each pose shows, [m] and [-];
+    Jacobian by forward differences, one evaluation per joint for all poses (pose i's values
+    depend on :math:`q_i` alone)."""
+    tracked = feasibility.has_trackers
+    keep = visible if tracked else None
+
+    def per_pose(qq):
+        parts = []
+        if feasibility.keep_out:
+            c = feasibility.clearances(qq)
+            if feasibility.workcell is not None:       # the work-cell rows have their own constraint
+                c = c[:, 6 * feasibility.robot.n_points:]
+            parts.append((c - margin) / 1000.0)
+        if tracked:
+            inc = feasibility.incidence_margin(qq, station)
+            sight = np.minimum(feasibility.sight_clearance(qq, station), 1e4) / 1000.0
+            parts.append(np.where(keep, inc - 1e-9, 1.0))
+            parts.append(np.where(keep, sight - margin / 1000.0, 1.0))
+        return np.concatenate(parts, axis=1)                 # (m, n_g)
+
+    def values(x):
+        return per_pose((x * vs).reshape(m, nj)).ravel()
+
+    def jacobian(x):
+        qq = (x * vs).reshape(m, nj)
+        g0 = per_pose(qq)
+        n_g = g0.shape[1]
+        J = np.zeros((m, n_g, m, nj))
+        for k in range(nj):
+            h = step * vs[k]
+            qk = qq.copy()
+            qk[:, k] += h
+            J[np.arange(m), :, np.arange(m), k] = (per_pose(qk) - g0) / step
+        return J.reshape(m * n_g, m * nj)
+
+    return {"type": "ineq", "fun": values, "jac": jacobian}

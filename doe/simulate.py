@@ -29,6 +29,10 @@ Decisions where SPEC is silent:
   pose with more than r repeats, in plan order); that sequence of N
   measurements is cut into ``stations`` contiguous blocks of nearly equal
   size, the tracker being moved between blocks (``S1``, ``S2``, ...).
+- A plan with tracker columns (``doe design --tracker``) fixes the stations:
+  each pose is measured from its station, whose tracker stands at the plan's
+  position (an arbitrary rotation), and only the plan's ``points`` are measured;
+  ``stations`` must then be left unset.
 - Missing points: exactly ``round(missing * rows)`` rows are dropped at random,
   never the last visible point of a measurement, so every measurement of the
   plan stays in the file.
@@ -218,7 +222,7 @@ def _drop_rows(config, n_rows, missing, rng):
 
 
 def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
-             deviation_std=DEFAULT_DEVIATION_STD, stations=1, missing=0.0, known=None, fix=(),
+             deviation_std=DEFAULT_DEVIATION_STD, stations=None, missing=0.0, known=None, fix=(),
              deviations=None, tool_points=None, station_poses=None, nongeometric_std=None):
     r"""One synthetic measurement campaign of a plan.
 
@@ -243,8 +247,8 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
     nongeometric_std : float, [deg], optional
         Spread of the non-geometric terms (see :func:`nongeometric_stds`); default
         the third entry of ``deviation_std``, else :data:`DEFAULT_NONGEOMETRIC_STD`.
-    stations : int
-        Number of tracker placements.
+    stations : int, optional
+        Number of tracker placements (default 1); not with a plan that has stations.
     missing : float in [0, 1)
         Fraction of the point rows dropped (never a measurement's last point).
     known : tuple of str or None
@@ -267,12 +271,22 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
     fix = tuple(fix)
     for name in fix:
         robot.parameter_index(name)  # raises UnknownParameterError
+    planned = isinstance(plan_or_q, Plan) and plan_or_q.has_stations
+    if planned and stations is not None:
+        raise UserError(f"--stations {stations}: the plan fixes the tracker stations and the points each "
+                        "pose shows (its station and points columns); leave --stations out")
+    visible = None
     if isinstance(plan_or_q, Plan):
-        q_all = plan_or_q.q[execution_order(plan_or_q)]
+        order = execution_order(plan_or_q)
+        q_all = plan_or_q.q[order]
+        if planned:
+            visible = plan_or_q.visible(robot.n_points)[order]
+            planned_station = plan_or_q.station_index()[order]
+            stations = len(plan_or_q.station_ids)
     else:
         q_all = robot.check_joints(plan_or_q)
     N = q_all.shape[0]
-    stations = int(stations)
+    stations = 1 if stations is None else int(stations)
     if stations < 1:
         raise UserError(f"--stations {stations}: expected at least 1")
     if "base" in known and stations > 1:
@@ -307,16 +321,22 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
         u = robot.tool_points.copy()
     else:
         u = robot.tool_points + rng.normal(0.0, deviation_std[0], size=robot.tool_points.shape)
-    station_ids = tuple(f"S{s}" for s in range(1, stations + 1))
+    station_ids = plan_or_q.station_ids if planned else tuple(f"S{s}" for s in range(1, stations + 1))
     if station_poses is not None:
         poses = [(np.asarray(R, float), np.asarray(t, float)) for R, t in station_poses]
         if len(poses) != stations:
             raise ValueError(f"station_poses: expected {stations} poses, got {len(poses)}")
     elif "base" in known:
-        poses = [(np.eye(3), np.zeros(3))]
+        poses = [(np.eye(3), np.zeros(3))] * stations
+    elif planned:
+        # The tracker where the plan puts it, turned arbitrarily: y = R (p - c).
+        poses = []
+        for sid in station_ids:
+            R, _ = random_station_pose(rng)
+            poses.append((R, -R @ np.asarray(plan_or_q.trackers[sid], dtype=float)))
     else:
         poses = [random_station_pose(rng) for _ in range(stations)]
-    station_of_config = (np.arange(N) * stations) // N
+    station_of_config = planned_station if planned else (np.arange(N) * stations) // N
 
     # Rows: every (config, point).
     n_pts = robot.n_points
@@ -339,7 +359,12 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
     else:
         noise = rng.normal(0.0, 1.0, size=y.shape) * float(sigma)
         sigma_out = float(sigma)
-    keep = _drop_rows(config, config.size, missing, rng)
+    if visible is None:
+        keep = _drop_rows(config, config.size, missing, rng)
+    else:
+        seen = visible.reshape(-1)
+        keep = np.zeros(config.size, dtype=bool)
+        keep[seen] = _drop_rows(config[seen], int(seen.sum()), missing, rng)
     measurements = Measurements(
         config_ids=tuple(str(k) for k in range(1, N + 1)),
         q=np.array(q_all),
@@ -349,7 +374,7 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
         station=station_of_config[config[keep]],
         xyz=(y + noise)[keep],
         source="<simulated>",
-        has_station_column=stations > 1,
+        has_station_column=stations > 1 or planned,
     )
     truth = Truth(robot=robot, deviations=dev, tool_points=u,
                   station_poses=dict(zip(station_ids, poses)), sigma=sigma_out,

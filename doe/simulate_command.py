@@ -62,7 +62,8 @@ def run(args):
     comment = (f"simulated by python -m doe simulate {args.plan} --robot {args.robot} --seed {args.seed}\n"
                f"{noise}; deviation std {deviation_std[0]} mm, {deviation_std[1]} deg; "
                + (f"non-geometric spread {truth.info['nongeometric_std']} deg; " if robot.nongeometric else "")
-               + f"{args.stations} station(s); {truth.info['rows_dropped']} point(s) missing")
+               + f"{len(measurements.station_ids)} station(s); {truth.info['rows_dropped']} point(s) missing"
+               + ("; stations and points from the plan" if plan.has_stations else ""))
     csv_text = measurements_to_csv(measurements, comment=comment)
     truth_text = None
     if args.truth:

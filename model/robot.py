@@ -50,6 +50,14 @@ class Robot:
         The robot file's ``plausible`` table: largest deviations a manufactured
         robot of this model shows (``length_mm``, ``angle_deg``,
         ``joint_offset_deg``); None: the defaults of :mod:`identify.plausibility`.
+    keep_out : tuple of (array (3,), array (3,))
+        Boxes [mm] in the robot base frame that no reference point and no link may enter.
+    link_radius : float, [mm]
+        Radius of the capsules around the links (:mod:`doe.feasibility`).
+    normals : array, shape (n_points, 3), or None
+        Unit axis of each reference point's reflector in F (visibility); None: not given.
+    acceptance_deg : float, [deg]
+        Largest angle between a reflector's axis and the direction to the tracker.
     """
 
     name: str
@@ -65,6 +73,10 @@ class Robot:
     imported: dict | None = None
     reduced_for_points: int | None = None
     plausible: dict | None = None
+    keep_out: tuple = ()
+    link_radius: float = 50.0
+    normals: np.ndarray | None = None
+    acceptance_deg: float = 30.0
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     #: Configurations evaluated together: enough to amortise Python's overhead,
@@ -81,6 +93,10 @@ class Robot:
         if self.workcell is not None:
             set_(self, "workcell", (np.array(self.workcell[0], float), np.array(self.workcell[1], float)))
         set_(self, "known", tuple(self.known))
+        set_(self, "keep_out", tuple((np.array(lo, float), np.array(hi, float)) for lo, hi in self.keep_out))
+        if self.normals is not None:
+            n = np.array(self.normals, dtype=float).reshape(-1, 3)
+            set_(self, "normals", n / np.linalg.norm(n, axis=1, keepdims=True))
         joint_elements = sorted((e.joint, i) for i, e in enumerate(self.chain) if e.joint is not None)
         param_elements = [i for i, e in enumerate(self.chain) if e.param is not None]
         c = self._cache
@@ -220,6 +236,8 @@ class Robot:
                       nongeometric=self.nongeometric)
         fields.update(imported=self.imported, reduced_for_points=self.reduced_for_points,
                       plausible=self.plausible)
+        fields.update(keep_out=self.keep_out, link_radius=self.link_radius, normals=self.normals,
+                      acceptance_deg=self.acceptance_deg)
         fields.update(changes)
         return Robot(**fields)
 

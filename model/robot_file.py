@@ -20,6 +20,7 @@ _TOP_KEYS = {
     "schema_version", "name", "description", "known", "tool_points", "tcp",
     "test_pose", "workcell", "chain", "nongeometric",
     "imported", "reduced_for_points", "plausible",
+    "keep_out", "link_radius", "normals", "acceptance_deg",
 }
 _NONGEOMETRIC_KEYS = {"gravity", "harmonics", "masses", "payload", "gravity_direction", "values", "bounds"}
 _ELEMENT_KEYS = {"T", "value", "joint", "direction", "limits", "param", "bounds", "source"}
@@ -210,6 +211,7 @@ def robot_from_dict(document, source="<robot>"):
         if any(a >= b for a, b in zip(lo, hi)):
             raise RobotFileError(source, "workcell", "reversed box: min must be below max on every axis")
         workcell = (lo, hi)
+    keep_out, link_radius, normals, acceptance = _feasibility_keys(source, document, len(tool_points))
     nongeometric = None
     if "nongeometric" in document:
         nongeometric = _nongeometric(source, document["nongeometric"], tuple(chain), n_joints)
@@ -222,6 +224,7 @@ def robot_from_dict(document, source="<robot>"):
         tcp=tcp, test_pose=test_pose, workcell=workcell, known=tuple(known), source=source,
         nongeometric=nongeometric, imported=imported, reduced_for_points=reduced_for_points,
         plausible=plausible,
+        keep_out=keep_out, link_radius=link_radius, normals=normals, acceptance_deg=acceptance,
     )
     clash = set(robot.geometric_parameter_names) & set(robot.nongeometric_parameter_names)
     if clash:
@@ -388,6 +391,45 @@ def _import_keys(source, document, n_points):
     return imported, count
 
 
+def _feasibility_keys(source, document, n_points):
+    """``keep_out`` boxes, ``link_radius`` [mm], tool ``normals`` and ``acceptance_deg`` [deg]
+    (SPEC, Design feasibility), validated."""
+    raw = document.get("keep_out", [])
+    if not isinstance(raw, list):
+        raise RobotFileError(source, "keep_out", "expected a list of { min = [x, y, z], max = [x, y, z] } in mm")
+    keep_out = []
+    for i, box in enumerate(raw):
+        key = f"keep_out[{i}]"
+        if not isinstance(box, dict) or set(box) != {"min", "max"}:
+            raise RobotFileError(source, key, "expected { min = [x, y, z], max = [x, y, z] } in mm")
+        lo = _vector(source, f"{key}.min", box["min"], 3)
+        hi = _vector(source, f"{key}.max", box["max"], 3)
+        if any(a >= b for a, b in zip(lo, hi)):
+            raise RobotFileError(source, key, "reversed box: min must be below max on every axis")
+        keep_out.append((lo, hi))
+    link_radius = 50.0
+    if "link_radius" in document:
+        link_radius = _number(source, "link_radius", document["link_radius"])
+        if link_radius < 0:
+            raise RobotFileError(source, "link_radius", f"expected a radius >= 0 in mm, got {link_radius:g}")
+    normals = None
+    if "normals" in document:
+        raw = document["normals"]
+        if not isinstance(raw, list) or len(raw) != n_points:
+            raise RobotFileError(source, "normals", f"expected one unit vector [x, y, z] in F per tool point "
+                                                    f"({n_points})")
+        normals = [_vector(source, f"normals[{i}]", v, 3) for i, v in enumerate(raw)]
+        for i, v in enumerate(normals):
+            if abs(math.sqrt(sum(c * c for c in v)) - 1.0) > 1e-3:
+                raise RobotFileError(source, f"normals[{i}]", "expected a unit vector (length 1)")
+    acceptance = 30.0
+    if "acceptance_deg" in document:
+        acceptance = _number(source, "acceptance_deg", document["acceptance_deg"])
+        if not 0.0 < acceptance <= 180.0:
+            raise RobotFileError(source, "acceptance_deg", f"expected an angle in (0, 180] deg, got {acceptance:g}")
+    return tuple(keep_out), link_radius, normals, acceptance
+
+
 def robot_to_dict(robot):
     """The robot as a TOML/JSON-ready document following SPEC's schema."""
     chain = []
@@ -426,6 +468,15 @@ def robot_to_dict(robot):
         document["imported"] = dict(robot.imported)
     if robot.plausible is not None:
         document["plausible"] = {k: float(v) for k, v in robot.plausible.items()}
+    if robot.keep_out:
+        document["keep_out"] = [{"min": [float(v) for v in lo], "max": [float(v) for v in hi]}
+                                for lo, hi in robot.keep_out]
+    if robot.link_radius != 50.0:
+        document["link_radius"] = float(robot.link_radius)
+    if robot.normals is not None:
+        document["normals"] = [[float(v) for v in n] for n in robot.normals]
+    if robot.acceptance_deg != 30.0:
+        document["acceptance_deg"] = float(robot.acceptance_deg)
     document["chain"] = chain
     if robot.nongeometric is not None:
         document["nongeometric"] = nongeometric_to_dict(robot.nongeometric)
