@@ -16,6 +16,19 @@ def _fmt_q(q):
     return ",".join(f"{v:g}" for v in np.round(q, 4))
 
 
+def _feasibility_phrase(f):
+    """What every candidate and plan pose meets, in words."""
+    text = (f"poses within the joint limits less {f.joint_margin:g} deg (mm for prismatic joints)"
+            + (f", every reference point in the work-cell box less {f.workcell_margin:g} mm"
+               if f.workcell is not None else " (no work-cell box)"))
+    if f.keep_out:
+        text += f", clear of {len(f.keep_out)} keep-out box(es) (links as {f.link_radius:g} mm capsules)"
+    if f.has_trackers:
+        text = (f"(pose, station) pairs from {f.trackers.shape[0]} tracker placement(s), " + text
+                + f", each showing a tracker at least one point within {f.robot.acceptance_deg:g} deg")
+    return text
+
+
 def summary_lines(result):
     """Human summary of a :class:`~doe.result.DesignResult` (the stdout of the command)."""
     space = result.context
@@ -30,9 +43,7 @@ def summary_lines(result):
     lines = [
         f"robot {space.robot.name}: {len(result.unknowns)} unknowns ({', '.join(groups)}); "
         f"test pose(s) {tp} deg; sigma {result.sigma:g} mm",
-        f"candidates: {result.candidates} poses within the joint limits"
-        + (" with every reference point in the work-cell box" if space.robot.workcell is not None
-           else " (no work-cell box)"),
+        f"candidates: {result.candidates} " + _feasibility_phrase(space.feasibility),
         f"relaxed design ({result.criterion}): certified efficiency {result.efficiency:.6f} "
         f"({rd.status}, {rd.solver}, {rd.rounds} conic round(s), support {rd.support.size}, "
         f"{rd.time_s:.2f} s)",

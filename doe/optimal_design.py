@@ -392,16 +392,30 @@ def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, s
         raise UserError(f"--poses {poses} is too few: {reason}")
     if measurements < m_min:
         raise UserError(f"--measurements {measurements} is too few: {reason}")
+    dropped_message = None
     if isinstance(candidates, (int, np.integer)):
         q = generate_candidates(robot, int(candidates), seed, feasibility=feasibility)
         source, hint = candidates_source or f"--candidates {int(candidates)}", "raise --candidates"
     else:
         q = robot.check_joints(candidates)
-        bad = np.flatnonzero(~feasible(robot, q, feasibility))
+        bad = np.flatnonzero(~feasible(robot, q))
         if bad.size:
-            why = feasibility.violation(q[bad[0]]) or "no reference point is visible from any tracker"
-            raise UserError(f"{candidates_source or 'candidates'}: candidate {bad[0] + 1}: {why}")
-        source, hint = candidates_source or "the candidates", "give more (or more varied) candidate poses"
+            raise UserError(f"candidate {bad[0] + 1} is outside the joint limits or puts a reference "
+                            "point outside the work-cell box")
+        # Within the limits but not the margins, keep-out boxes or sight: left out, and said so.
+        ok = feasible(robot, q, feasibility)
+        where = candidates_source or "the candidates"
+        if not np.any(ok):
+            why = feasibility.violation(q[0]) or "no reference point is visible from any tracker"
+            raise UserError(f"{where}: no candidate pose is feasible (candidate 1: {why}); "
+                            "check --joint-margin, --workcell-margin, keep_out and --tracker")
+        if not np.all(ok):
+            k = int(np.flatnonzero(~ok)[0])
+            why = feasibility.violation(q[k]) or "no reference point is visible from any tracker"
+            dropped_message = (f"{int(np.sum(~ok))} of the {q.shape[0]} candidates of {where} left out as "
+                               f"infeasible (candidate {k + 1}: {why})")
+            q = q[ok]
+        source, hint = where, "give more (or more varied) candidate poses"
     if poses is not None and poses > q.shape[0]:
         raise UserError(f"--poses {poses} exceeds the {q.shape[0]} candidate poses")
     q, station, visible = feasibility.expand(q)
@@ -409,8 +423,11 @@ def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, s
         station = visible = None
     F = _rows_scaled(robot, q, unknowns, station=station, visible=visible)
     check_candidates(robot, unknowns, q, F, source=source, hint=hint)
-    return DesignSpace(robot, unknowns, q, tp, sigma, seed=seed, rows=F, feasibility=feasibility,
-                       station=station, visible=visible)
+    space = DesignSpace(robot, unknowns, q, tp, sigma, seed=seed, rows=F, feasibility=feasibility,
+                        station=station, visible=visible)
+    if dropped_message:
+        space.messages.append(dropped_message)
+    return space
 
 
 def design(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01, candidates=10000,

@@ -187,11 +187,15 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
     def value_of(qq):
         return float(criterion.value(information_of(rows(qq))))
 
+    def feasible_poses(qq):
+        """Exact checks per pose: margins, work cell, keep-out, and the same visible points."""
+        ok = feasibility.feasible(qq)
+        if tracked:
+            ok &= np.all(feasibility.visible(qq, station) == visible, axis=1)
+        return ok
+
     def feasible(qq):
-        """Exact checks: margins, work cell, keep-out, and the same visible points."""
-        if not np.all(feasibility.feasible(qq)):
-            return False
-        return not tracked or np.array_equal(feasibility.visible(qq, station), visible)
+        return bool(np.all(feasible_poses(qq)))
 
     start_value = value_of(q0)
     condition_limit = max(max_condition, condition_number(information_of(rows(q0))))
@@ -251,6 +255,14 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         return RefinedPoses(q0, start_value, start_value, False, 0, f"optimiser failed: {e}")
     # The optimiser's iterates are not monotone: keep the best feasible point it evaluated.
     q_end = np.clip((res.x * vs).reshape(m, nj), lim[:, 0], lim[:, 1])
+    # SLSQP ends on active constraints, slightly outside some: pull each such pose back
+    # towards its start until it is feasible (the start is).
+    q_opt = q_end.copy()
+    for t in (0.99, 0.95, 0.9, 0.75, 0.5, 0.25, 0.0):
+        bad = ~feasible_poses(q_end)
+        if not np.any(bad):
+            break
+        q_end[bad] = q0[bad] + t * (q_opt[bad] - q0[bad])
     if feasible(q_end) and well_conditioned(q_end):
         v_end = value_of(q_end)
         if np.isfinite(v_end) and v_end < best["value"]:
@@ -279,7 +291,7 @@ def _clearance_constraint(feasibility, m, nj, vs, station, visible, margin, step
         if tracked:
             inc = feasibility.incidence_margin(qq, station)
             sight = np.minimum(feasibility.sight_clearance(qq, station), 1e4) / 1000.0
-            parts.append(np.where(keep, inc - 1e-9, 1.0))
+            parts.append(np.where(keep, inc - 1e-3, 1.0))
             parts.append(np.where(keep, sight - margin / 1000.0, 1.0))
         return np.concatenate(parts, axis=1)                 # (m, n_g)
 

@@ -67,7 +67,10 @@ def test_candidates_file_and_fixed_poses(tmp_path, capsys):
     plan_path, report, _ = run_ok(argv + ["--candidates-file", str(cand), "--poses", "2"], tmp_path, capsys)
     plan = read_plan(plan_path, load_robot("planar2r"))
     doc = json.loads(report.read_text())
-    assert doc["candidates"] == 60 and doc["poses"] == 2 and plan.repeats.tolist() == [3, 2]
+    # The default 2 deg joint margin leaves out the candidates within 2 deg of +-180.
+    inside = int(np.sum(np.all(np.abs(np.round(q, 6)) <= 178.0, axis=1)))
+    assert inside < 60
+    assert doc["candidates"] == inside and doc["poses"] == 2 and plan.repeats.tolist() == [3, 2]
 
 
 def run_error(argv, tmp_path, capsys):
