@@ -175,20 +175,21 @@ class Feasibility:
         return self.trackers.shape[0] > 0
 
     # ------------------------------------------------------------- geometry
-    def _skeleton(self, q):
-        """Joint origins and the flange origin: (K, n_joints + 1, 3) [mm]."""
-        _, flange = self.robot.flange_pose(q)
-        return np.concatenate([self.robot.joint_origins(q), flange[:, None, :]], axis=1)
+    def geometry(self, q):
+        """(flange rotation (K, 3, 3), joint and flange origins (K, n_joints + 1, 3) [mm], reference
+        points (K, n_points, 3) [mm]) from one evaluation of the chain (:meth:`model.Robot.skeleton`);
+        the ``geometry`` argument of the methods below, to share it."""
+        return self.robot.skeleton(q)
 
-    def links(self, q):
+    def links(self, q, geometry=None):
         """Link segments: (start, end) arrays of shape (K, n_links, 3) [mm], joint 2 -> 3 -> ... -> flange."""
-        o = self._skeleton(q)
+        o = (geometry or self.geometry(q))[1]
         return o[:, 1:-1], o[:, 2:]
 
-    def sight_links(self, q):
+    def sight_links(self, q, geometry=None):
         """The links that can block the line of sight: those before the last two joints,
         (start, end) of shape (K, n, 3) [mm] (n may be 0)."""
-        o = self._skeleton(q)
+        o = (geometry or self.geometry(q))[1]
         n = self.robot.n_joints
         return o[:, 1:n - 2], o[:, 2:n - 1]
 
@@ -199,7 +200,7 @@ class Feasibility:
         lim = self.joint_limits
         return np.all((q >= lim[:, 0] - tolerance) & (q <= lim[:, 1] + tolerance), axis=1)
 
-    def clearances(self, q):
+    def clearances(self, q, geometry=None):
         r"""Every geometric constraint of each pose as a value that is >= 0 when it holds, [mm].
 
         Columns: the work-cell box less its margin (:math:`p - p^{\min}`, :math:`p^{\max} - p`
@@ -212,23 +213,24 @@ class Feasibility:
         """
         q = self.robot.check_joints(q)
         K = q.shape[0]
-        p = self.robot.positions(q)                                        # (K, n_pts, 3)
+        geometry = geometry or self.geometry(q)
+        p = geometry[2]                                                    # (K, n_pts, 3)
         parts = []
         if self.workcell is not None:
             lo, hi = self.workcell
             parts += [(p - lo).reshape(K, -1), (hi - p).reshape(K, -1)]
         if self.keep_out:
-            a, b = self.links(q)
+            a, b = self.links(q, geometry)
             for lo, hi in self.keep_out:
                 parts.append(box_signed_distance(p, lo, hi))
                 parts.append(segment_box_distance(a, b, lo, hi) - self.link_radius)
         return np.concatenate(parts, axis=1) if parts else np.zeros((K, 0))
 
-    def feasible(self, q):
+    def feasible(self, q, geometry=None):
         """bool (K,): within the margins, the work cell, and clear of every keep-out box (links included)."""
         q = self.robot.check_joints(q)
         ok = self.within_limits(q)
-        c = self.clearances(q)
+        c = self.clearances(q, geometry)
         if c.shape[1]:
             ok &= np.all(c >= -1e-9, axis=1)
         return ok
@@ -259,49 +261,51 @@ class Feasibility:
         return None
 
     # ----------------------------------------------------------- visibility
-    def incidence_margin(self, q, station):
+    def incidence_margin(self, q, station, geometry=None):
         r""":math:`\hat n_j \cdot (c_s - p_j)/\|c_s - p_j\| - \cos\alpha` per pose and point: (K, n_points).
 
         station : array of int, shape (K,), index into :attr:`trackers`.
         """
-        q = self.robot.check_joints(q)
-        p = self.robot.positions(q)
-        R, _ = self.robot.flange_pose(q)
+        R, _, p = geometry or self.geometry(q)
         n = np.einsum("kab,jb->kja", R, self.robot.normals)
         c = self.trackers[np.asarray(station, dtype=int)][:, None, :]
         d = c - p
         d /= np.linalg.norm(d, axis=-1, keepdims=True)
         return np.sum(n * d, axis=-1) - self._cos_acceptance
 
-    def sight_clearance(self, q, station):
+    def sight_clearance(self, q, station, geometry=None):
         """Distance of each line of sight from the blocking links less the link radius, [mm]: (K, n_points);
         +inf when no link can block it."""
-        q = self.robot.check_joints(q)
-        p = self.robot.positions(q)                                         # (K, n_pts, 3)
+        geometry = geometry or self.geometry(q)
+        p = geometry[2]                                                     # (K, n_pts, 3)
         c = self.trackers[np.asarray(station, dtype=int)][:, None, :]       # (K, 1, 3)
-        a, b = self.sight_links(q)                                          # (K, n_l, 3)
+        a, b = self.sight_links(q, geometry)                                        # (K, n_l, 3)
         if a.shape[1] == 0:
             return np.full(p.shape[:2], np.inf)
         d = segment_segment_distance(p[:, :, None, :], np.broadcast_to(c, p.shape)[:, :, None, :],
                                      a[:, None, :, :], b[:, None, :, :])
         return d.min(axis=2) - self.link_radius
 
-    def visible(self, q, station):
+    def visible(self, q, station, geometry=None):
         """bool (K, n_points): point j of pose k seen from tracker ``station[k]`` (all True without trackers)."""
         q = self.robot.check_joints(q)
         if not self.has_trackers:
             return np.ones((q.shape[0], self.robot.n_points), dtype=bool)
-        return (self.incidence_margin(q, station) >= 0.0) & (self.sight_clearance(q, station) >= 0.0)
+        geometry = geometry or self.geometry(q)
+        return ((self.incidence_margin(q, station, geometry) >= 0.0)
+                & (self.sight_clearance(q, station, geometry) >= 0.0))
 
     def admissible(self, q):
         """bool (K,): feasible and, with trackers, some point visible from some tracker."""
         q = self.robot.check_joints(q)
-        ok = self.feasible(q)
+        geometry = self.geometry(q)
+        ok = self.feasible(q, geometry)
         if self.has_trackers and np.any(ok):
             idx = np.flatnonzero(ok)
+            sub = tuple(g[idx] for g in geometry)
             seen = np.zeros(idx.size, dtype=bool)
             for s in range(self.trackers.shape[0]):
-                seen |= self.visible(q[idx], np.full(idx.size, s)).any(axis=1)
+                seen |= self.visible(q[idx], np.full(idx.size, s), sub).any(axis=1)
             ok[idx] = seen
         return ok
 
@@ -319,6 +323,6 @@ class Feasibility:
         S = self.trackers.shape[0]
         qq = np.tile(q, (S, 1))
         st = np.repeat(np.arange(S), K)
-        vis = self.visible(qq, st)
+        vis = self.visible(qq, st, tuple(np.tile(g, (S,) + (1,) * (g.ndim - 1)) for g in self.geometry(q)))
         keep = vis.any(axis=1)
         return qq[keep], st[keep], vis[keep]

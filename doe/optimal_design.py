@@ -382,7 +382,8 @@ def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, s
     unknowns = Unknowns.build(robot, known=known, fix=fix, station_ids=feasibility.station_ids)
     if unknowns.n_parameters == 0:
         raise UserError("every robot parameter is fixed: nothing to calibrate")
-    report = check_identifiability(robot, unknowns=unknowns)
+    # The robot's generic identifiability, one station (each further station is the same problem).
+    report = check_identifiability(robot, unknowns=Unknowns.build(robot, known=known, fix=fix))
     if not report.full_rank:
         raise IdentifiabilityError(f"no plan can identify the unknowns of robot {robot.name}: "
                                    f"{report.summary()}; fix or declare known some of them "

@@ -189,9 +189,10 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
 
     def feasible_poses(qq):
         """Exact checks per pose: margins, work cell, keep-out, and the same visible points."""
-        ok = feasibility.feasible(qq)
+        geometry = feasibility.geometry(qq)
+        ok = feasibility.feasible(qq, geometry)
         if tracked:
-            ok &= np.all(feasibility.visible(qq, station) == visible, axis=1)
+            ok &= np.all(feasibility.visible(qq, station, geometry) == visible, axis=1)
         return ok
 
     def feasible(qq):
@@ -283,14 +284,15 @@ def _clearance_constraint(feasibility, m, nj, vs, station, visible, margin, step
 
     def per_pose(qq):
         parts = []
+        geometry = feasibility.geometry(qq)
         if feasibility.keep_out:
-            c = feasibility.clearances(qq)
+            c = feasibility.clearances(qq, geometry)
             if feasibility.workcell is not None:       # the work-cell rows have their own constraint
                 c = c[:, 6 * feasibility.robot.n_points:]
             parts.append((c - margin) / 1000.0)
         if tracked:
-            inc = feasibility.incidence_margin(qq, station)
-            sight = np.minimum(feasibility.sight_clearance(qq, station), 1e4) / 1000.0
+            inc = feasibility.incidence_margin(qq, station, geometry)
+            sight = np.minimum(feasibility.sight_clearance(qq, station, geometry), 1e4) / 1000.0
             parts.append(np.where(keep, inc - 1e-3, 1.0))
             parts.append(np.where(keep, sight - margin / 1000.0, 1.0))
         return np.concatenate(parts, axis=1)                 # (m, n_g)

@@ -325,6 +325,32 @@ class Robot:
             out[part] = origins.transpose(1, 2, 0)
         return out
 
+    def skeleton(self, q, points=None):
+        """Flange pose, joint origins and flange-frame points from one evaluation of the chain.
+
+        Returns
+        -------
+        rotation : array, shape (K, 3, 3)          ``flange_to_base``
+        origins : array, shape (K, n_joints + 1, 3), [mm]   joints 1..n, then the flange origin
+        positions : array, shape (K, n_points, 3), [mm]     the points (default the tool points)
+        """
+        q = self.check_joints(q)
+        d = self.deviation_vector(None)
+        u = self._points(points)
+        elements = self._cache["joint_elements"]
+        K = q.shape[0]
+        R = np.empty((K, 3, 3))
+        o = np.empty((K, len(elements) + 1, 3))
+        pos = np.empty((K, u.shape[0], 3))
+        for part in self._chunks(K):
+            F, p, _, origins = self._frames(q[part], d, elements)
+            R[part] = F.transpose(2, 1, 0)
+            o[part, :-1] = origins.transpose(1, 2, 0)
+            o[part, -1] = p.T
+            for j, (ux, uy, uz) in enumerate(u):
+                pos[part, j] = (p + F[0] * ux + F[1] * uy + F[2] * uz).T
+        return R, o, pos
+
     def positions(self, q, deviations=None, points=None):
         r"""Positions of flange-frame points in the robot base frame.
 

@@ -43,11 +43,14 @@ def test_plan_within_two_percent_of_its_bound_or_below(default_design):
 
 
 def test_every_pose_within_limits_and_box(default_design, kr270):
-    q = default_design.plan.q
-    assert np.all(kr270.within_limits(q, tolerance=0.0))
-    lo, hi = kr270.workcell
-    p = kr270.positions(q)
-    assert np.all((p >= lo) & (p <= hi))
+    # The default 2 deg joint margin (SPEC, Design feasibility) holds for the plan written and the
+    # D-optimal comparison plan: the issue saw q2 = -145 (the limit) six times in the default plan.
+    lim = kr270.joint_limits
+    for q in (default_design.plan.q, default_design.d_optimal_plan.q):
+        assert np.all(q >= lim[:, 0] + 2.0 - 1e-9) and np.all(q <= lim[:, 1] - 2.0 + 1e-9)
+        lo, hi = kr270.workcell
+        p = kr270.positions(q)
+        assert np.all((p >= lo) & (p <= hi))
 
 
 def _eq34_with_station_and_tool(robot, q, repeats, q0, sigma):
