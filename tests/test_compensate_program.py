@@ -90,11 +90,14 @@ def exact(tmp_path_factory, kr270):
 
 
 def _program(robot, n, seed):
-    """Joint configurations inside the limits, away from the wrist singularity (|q5| > 10 deg)."""
+    """Joint configurations inside the limits, away from the wrist (|q5| > 10 deg) and elbow (|q3 - 2| > 10
+    deg: stretched, where a nominal target may lie beyond the real robot's reach) singularities."""
     rng = np.random.default_rng(seed)
     lim = robot.joint_limits
     q = rng.uniform(lim[:, 0] + 10, lim[:, 1] - 10, size=(n, robot.n_joints))
     q[:, 4] = np.sign(q[:, 4]) * np.maximum(np.abs(q[:, 4]), 10.0)
+    elbow = np.abs(q[:, 2] - 2.0) < 10.0
+    q[elbow, 2] = 2.0 + np.where(q[elbow, 2] >= 2.0, 10.0, -10.0)
     return q
 
 
@@ -302,3 +305,67 @@ def test_bad_cartesian_input_is_one_line_naming_the_row_or_marked_with_keep_goin
         assert ("radians" in message) == (rows[0]["status"] != "ok")
     else:
         assert identify_main(argv + ["--keep-going"]) == 2
+
+
+# --- the predicted error, over seeds ----------------------------------------------------------------
+
+def test_predicted_error_of_cartesian_targets_is_the_actual_one_over_seeds(kr270, tmp_path):
+    r"""E[(actual / predicted)^2] = 1 over seeds, shown by its two parts (the benchmark,
+    benchmarks/compensation.py, shows the ratio itself over 100 seeds: per seed it is nearly one
+    chi2(1), all targets sharing one parameter error, so a suite-sized sample cannot).
+
+    (a) The true robot misses target k by :math:`J_k\,\delta x` (closed form, to second order):
+        J_k = d TCP / dx at the corrected joints (the Jacobian of the predicted error), dx = estimate
+        - truth of the robot parameters and tool points, known in simulation. Deterministic: allowed
+        1 % + 1e-6 mm (second order ~ |dx|^2 ~ 1e-4 of the error). Catches the error of another TCP
+        or tool frame (a TCP fixed in F instead of moved with the points).
+    (b) dx has the predicted covariance C (at the true sigma: the output's C scaled by
+        sigma^2 / sigma-hat^2; the scale itself is tested with the identification):
+        sum over seeds of dx^T C^-1 dx ~ chi2(seeds * n_x), two-sided at 1e-3. Catches a covariance
+        off by a factor 3 (chi2(198) at 1e-3: [146, 260] against 594 or 66) or missing the tool block.
+    Together: predicted^2 = trace(J C J^T) = E|J dx|^2 = E actual^2. The command's column equals
+    the prediction (checked on 5 targets).
+    """
+    from scipy import stats
+
+    from identify.compensate import compensate_poses, model_from_result, predicted_tcp_error
+    from model.unknowns import test_pose_jacobian
+
+    seeds, n, sigma = 6, 60, 0.01
+    q_program = _program(kr270, n, seed=77)
+    R, p = tool_pose(kr270, ToolFrame.at(kr270.tcp), q_program)
+    mahalanobis, n_x = 0.0, 0
+    for seed in range(seeds):
+        measurements, truth = simulate(kr270, PLAN, rng=np.random.default_rng(500 + seed), sigma=sigma)
+        result = identify.identify(kr270, measurements)
+        document = json.loads(json.dumps(identify.result_document(result, kr270)))
+        m = model_from_result(document)
+        corrected = compensate_poses(m, R, p, q_program)     # joint columns given: the program's branch
+        assert all(s == "ok" for s in corrected.status)
+        error = predicted_tcp_error(m, corrected.q)
+        true_robot, true_tool = _true_tool(kr270, truth, None)
+        miss = tool_pose(true_robot, true_tool, corrected.q)[1] - p
+        u = m.unknowns
+        rows = np.r_[u.parameter_slice, np.concatenate([np.arange(u.size)[u.point_slice(j)]
+                                                         for j in u.point_indices])]
+        dx = np.concatenate([(m.deviations - truth.deviations)[[kr270.parameter_index(name)
+                                                                  for name in u.parameter_names]],
+                             np.concatenate([m.tool_points[j - 1] - truth.tool_points[j - 1]
+                                             for j in u.point_indices])])
+        J = test_pose_jacobian(kr270, corrected.q, u, deviations=m.deviations, tool_points=m.tool_points)[:, :, rows]
+        linear = -np.einsum("kia,a->ki", J, dx)          # estimate - truth = dx: the true robot misses by -J dx
+        assert np.max(np.linalg.norm(miss - linear, axis=1) / (0.01 * np.linalg.norm(miss, axis=1) + 1e-6)) < 1
+        C = m.covariance[np.ix_(rows, rows)] * sigma ** 2 / document["sigma"] ** 2
+        np.testing.assert_allclose(np.sqrt(np.einsum("kia,ab,kib->k", J, C, J) * document["sigma"] ** 2
+                                           / sigma ** 2), error, rtol=1e-9)
+        mahalanobis += dx @ np.linalg.solve(C, dx)
+        n_x += dx.size
+        if seed == 0:
+            _write_cartesian(tmp_path / "t.csv", R[:5], p[:5], "abc", q=q_program[:5])
+            (tmp_path / "r.json").write_text(json.dumps(document))
+            assert identify_main(["compensate", str(tmp_path / "t.csv"), "--result", str(tmp_path / "r.json"),
+                                  "-o", str(tmp_path / "o.csv")]) == 0
+            np.testing.assert_allclose([float(r["error"]) for r in _read(tmp_path / "o.csv")], error[:5],
+                                       rtol=1e-5, atol=2e-6)
+    lo, hi = stats.chi2.ppf([5e-4, 1 - 5e-4], n_x)
+    assert lo < mahalanobis < hi, (mahalanobis, lo, hi)
