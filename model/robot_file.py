@@ -4,6 +4,7 @@ Every defect is reported as :class:`~model.errors.RobotFileError` naming the
 file and the key (``chain[3].limits``), never as a traceback.
 """
 
+import dataclasses
 import math
 import tomllib
 from importlib import resources
@@ -22,7 +23,8 @@ _TOP_KEYS = {
     "imported", "reduced_for_points", "plausible",
     "keep_out", "link_radius", "normals", "acceptance_deg",
 }
-_NONGEOMETRIC_KEYS = {"gravity", "harmonics", "masses", "payload", "gravity_direction", "values", "bounds"}
+_NONGEOMETRIC_KEYS = {"gravity", "harmonics", "masses", "payload", "gravity_direction", "values", "bounds",
+                      "torque_geometry"}
 _ELEMENT_KEYS = {"T", "value", "joint", "direction", "limits", "param", "bounds", "source"}
 #: ``imported`` table: key -> allowed values (None: any non-empty string).
 _IMPORTED_KEYS = {"format": ("urdf", "dh"), "file": None, "base": None, "flange": None,
@@ -340,13 +342,21 @@ def _nongeometric(source, raw, chain, n_joints):
                                      f"not a term of this model; its terms: {', '.join(names) or 'none'}")
             target[name] = (_number(source, f"nongeometric.{key}.{name}", v) if key == "values" else
                             _interval(source, f"nongeometric.{key}.{name}", v, strict=False))
-    return NonGeometricModel.for_chain(chain, gravity_joints=sorted(gravity), harmonics=harmonics,
-                                       masses=masses, payload=payload, gravity_direction=direction,
-                                       values=values, bounds=bounds)
+    model = NonGeometricModel.for_chain(chain, gravity_joints=sorted(gravity), harmonics=harmonics,
+                                        masses=masses, payload=payload, gravity_direction=direction,
+                                        values=values, bounds=bounds)
+    if "torque_geometry" in raw:
+        reference = _vector(source, "nongeometric.torque_geometry", raw["torque_geometry"], len(chain))
+        model = dataclasses.replace(model, reference_values=tuple(reference))
+    return model
 
 
-def nongeometric_to_dict(ng):
-    """The ``[nongeometric]`` table of a NonGeometricModel (every key explicit)."""
+def nongeometric_to_dict(ng, chain=None):
+    """The ``[nongeometric]`` table of a NonGeometricModel (every key explicit).
+
+    ``torque_geometry`` (the element values the torques are computed on) is written when it
+    differs from ``chain``'s values (a calibrated robot keeps its nominal torques exactly).
+    """
     out = {"gravity": [int(j) for j in ng.gravity_joints]}
     harmonics = {}
     for j, k in ng.harmonics:
@@ -361,6 +371,8 @@ def nongeometric_to_dict(ng):
     out["values"] = {n: float(v) for n, v in zip(ng.term_names, ng.nominal)}
     if ng.bounds:
         out["bounds"] = {n: [float(v) for v in b] for n, b in ng.bounds.items()}
+    if chain is not None and tuple(float(e.value) for e in chain) != tuple(ng.reference_values):
+        out["torque_geometry"] = [float(v) for v in ng.reference_values]
     return out
 
 
@@ -479,7 +491,7 @@ def robot_to_dict(robot):
         document["acceptance_deg"] = float(robot.acceptance_deg)
     document["chain"] = chain
     if robot.nongeometric is not None:
-        document["nongeometric"] = nongeometric_to_dict(robot.nongeometric)
+        document["nongeometric"] = nongeometric_to_dict(robot.nongeometric, robot.chain)
     return document
 
 

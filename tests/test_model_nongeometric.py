@@ -172,6 +172,10 @@ def test_robot_file_round_trip(heavy):
     np.testing.assert_array_equal(again.positions(q, dev), heavy.positions(q, dev))
     calibrated = heavy.with_deviations(dev)
     np.testing.assert_allclose(calibrated.positions(q), heavy.positions(q, dev), atol=1e-9)
+    # The calibrated file keeps the torques of the nominal geometry (torque_geometry): same robot.
+    reread = robot_from_dict(tomllib.loads(dump_robot_toml(calibrated)))
+    np.testing.assert_allclose(reread.positions(q), calibrated.positions(q), rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(reread.nongeometric.torques(q), heavy.nongeometric.torques(q))
 
 
 @pytest.mark.parametrize("bad, match", [
