@@ -9,12 +9,15 @@ each is either a missing test or an equivalent mutant (say which in the commit).
     python benchmarks/mutation.py doe/rounding.py       # one module
     python benchmarks/mutation.py --list                # the targets and their tests
 
-The project is copied (tracked files only) to a scratch folder with a ``setup.cfg``
-``[mutmut]`` section naming the module and its tests, so the working tree is never touched.
+The project is copied (tracked files only) to a scratch folder whose ``pyproject.toml``
+gains a ``[tool.mutmut]`` table naming the module and its tests, so the working tree is
+never touched.  Many survivors are equivalent mutants (a dtype argument, an error message, a
+start value that the next loop corrects); read them before writing a test.
 Prints, per module: mutants, killed, survived (with their diffs), timeouts, time.
 """
 
 import argparse
+import os
 import shutil
 import subprocess
 import sys
@@ -52,14 +55,15 @@ def run_module(module, tests, timeout_s):
     with tempfile.TemporaryDirectory(prefix="robocal-mutmut-") as tmp:
         work = Path(tmp)
         _copy_project(work)
-        (work / "setup.cfg").write_text(
-            "[mutmut]\n"
-            f"source_paths = {Path(module).parts[0]}\n"
-            f"only_mutate = {module}\n"
-            "pytest_add_cli_args_test_selection = " + " ".join(tests) + "\n"
-            "pytest_add_cli_args = -x -q -p no:cacheprovider\n")
-        env = {**__import__("os").environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-               "PYTHONPATH": str(work)}
+        with (work / "pyproject.toml").open("a") as f:        # the scratch copy's, not ours
+            f.write("\n[tool.mutmut]\n"
+                    f"source_paths = [{Path(module).parts[0]!r}]\n"
+                    f"only_mutate = [{module!r}]\n"
+                    f"pytest_add_cli_args_test_selection = {tests!r}\n"
+                    "pytest_add_cli_args = ['-p', 'no:cacheprovider']\n")
+        # mutmut puts mutants/ first on sys.path and removes the copy's root; no PYTHONPATH.
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        env.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
         start = time.perf_counter()
         try:
             subprocess.run([sys.executable, "-m", "mutmut", "run"], cwd=work, env=env, capture_output=True,
