@@ -109,8 +109,20 @@ def test_noisy_estimates_lie_within_a_few_std_of_truth(noisy):
         z += list((np.array(r["estimate"]) - t["estimate"]) / r["std"])
     z = np.array(z)
     assert z.size == 33
-    assert np.max(np.abs(z)) < 4.5, z
-    assert 0.3 < np.mean(z ** 2) < 2.5  # chi2(33)/33: 99.99 % range [0.4, 2.2]
+    # Two checks at 5e-4 each (1e-3 together): max |z| over the 33 t(dof) z (Bonferroni), and the
+    # Mahalanobis distance of the error with result.json's covariance, d / 33 ~ F(33, dof).
+    # Catches a std or covariance written in other units (rad for deg) or unscaled by sigma^2.
+    from scipy.stats import f as f_dist
+
+    from thresholds import max_abs_z
+    assert np.max(np.abs(z)) < max_abs_z(33, result["dof"], alpha=5e-4), z
+    std = np.array([p["std"] for p in result["parameters"]] + [v for s in result["stations"] for v in s["std"]]
+                   + [v for p in result["tool_points"] for v in p["std"]])
+    C = np.array(result["covariance"]["matrix"])
+    err = z * std
+    d = float(err @ np.linalg.solve(C, err)) / 33
+    lo, hi = f_dist.ppf([2.5e-4, 1 - 2.5e-4], 33, result["dof"])
+    assert lo < d < hi, (lo, d, hi)
 
 
 def test_truth_json_lays_out_like_result_json(noisy):

@@ -10,6 +10,7 @@ from identify.plausibility import ImplausibleError
 from model.errors import IdentifiabilityError, UserError
 from model.unknowns import Unknowns
 from test_identify_support import feasible_configurations, simulate_measurements
+from thresholds import max_abs_z
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +39,9 @@ def test_two_stations_with_a_fifth_of_the_points_missing(two_station_data, kr270
     result = identify(kr270, m)
     assert result.converged
     z = truth.x_error(result) / result.std
-    assert np.max(np.abs(z)) < 4.0, dict(zip(result.names, np.round(z, 2)))
+    # Each z is t(dof); max over the 39 unknowns, family-wise 1e-3.  Catches a covariance of the
+    # wrong station block or an unscaled (sigma = 1) one.
+    assert np.max(np.abs(z)) < max_abs_z(z.size, result.dof), dict(zip(result.names, np.round(z, 2)))
     assert result.dof == 3 * 72 - (18 + 12 + 9)
     # sigma^2 dof / 0.05^2 ~ chi2(177): two-sided at 1e-3 (sigma within about -17 % .. +19 %).
     # Catches sigma from the wrong degrees of freedom only when grossly wrong, e.g. divided by
@@ -127,7 +130,7 @@ def test_fixed_parameters_stay_nominal_and_leave_the_unknowns(kr270):
     assert "px1" not in result.names and "dq5" not in result.names
     assert len(result.deviations) == 18 and result.unknowns.size == 16 + 6 + 9
     z = truth.x_error(result) / result.std
-    assert np.max(np.abs(z)) < 4.5
+    assert np.max(np.abs(z)) < max_abs_z(z.size, result.dof)      # family-wise 1e-3
 
 
 def test_known_base_and_tool(kr270):
@@ -140,7 +143,7 @@ def test_known_base_and_tool(kr270):
     np.testing.assert_array_equal(R, np.eye(3))
     np.testing.assert_array_equal(t, np.zeros(3))
     z = truth.x_error(result) / result.std
-    assert np.max(np.abs(z)) < 4.5
+    assert np.max(np.abs(z)) < max_abs_z(z.size, result.dof)      # family-wise 1e-3
 
 
 def test_planar2r_with_its_known_base_and_tool():
@@ -150,7 +153,7 @@ def test_planar2r_with_its_known_base_and_tool():
     result = identify(robot, m)
     assert result.names == ("px1", "px2")
     assert result.dof == 30 - 2
-    assert np.max(np.abs(truth.x_error(result) / result.std)) < 4.5
+    assert np.max(np.abs(truth.x_error(result) / result.std)) < max_abs_z(2, result.dof)
 
 
 def test_identified_robot_reproduces_the_fit(two_station_data, kr270):

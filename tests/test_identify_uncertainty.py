@@ -65,10 +65,22 @@ def test_bootstrap_intervals_agree_with_the_covariance(tmp_path):
     result = identify(robot, m, sampling=300, rng=np.random.default_rng(33))
     s = result.sampling
     assert s.n_samples == 300 and s.n_failed == 0
+    # 300 samples: s.std / std is a sample-std ratio (chi2(299)); the percentile half-width has a
+    # relative std of sqrt(p (1 - p) / n) / phi(z) / z / sqrt(2) = 5.6 % (p = 0.975, n = 300) around
+    # z / t(dof) = 0.992.  33 unknowns x 2 checks, family-wise 1e-3.  Catches a bootstrap that
+    # draws noise with the wrong sigma, or intervals at another level.
+    from statistics import NormalDist
+
+    from thresholds import max_abs_z, std_ratio_interval
+    k = 2 * result.std.size
+    lo, hi = std_ratio_interval(300, k)
     ratio = s.std / result.std
-    assert np.all((ratio > 0.8) & (ratio < 1.25)), np.round(ratio, 2)
+    assert np.all((ratio > lo) & (ratio < hi)), np.round(ratio, 2)
     ratio_ci = s.half_width / (result.ci95[:, 1] - result.estimate)
-    assert np.all((ratio_ci > 0.75) & (ratio_ci < 1.3)), np.round(ratio_ci, 2)
+    z95 = NormalDist().inv_cdf(0.975)
+    rel = np.sqrt(0.975 * 0.025 / 300) / NormalDist().pdf(z95) / z95 / np.sqrt(2)
+    centre = z95 / result.t95
+    assert np.all(np.abs(ratio_ci - centre) < max_abs_z(k) * rel * centre), np.round(ratio_ci, 2)
     inside = (s.ci95[:, 0] < result.estimate) & (result.estimate < s.ci95[:, 1])
     assert inside.all()
 
@@ -81,4 +93,7 @@ def test_tracker_noise_sigma_is_the_isotropic_equivalent():
     # per-coordinate variance of the model: (A^2 + 2 B^2) / 3, scaled by chi2/dof
     expected = np.sqrt(result.chi2_dof * (0.05**2 + 2 * 0.02**2) / 3)
     assert result.sigma == pytest.approx(expected, rel=1e-9)
-    assert 0.8 < result.chi2_dof < 1.2
+    # chi2/dof ~ chi2(dof) / dof for the right noise model: two-sided 1e-3.
+    from thresholds import chi2_interval
+    lo, hi = chi2_interval(result.dof)
+    assert lo / result.dof < result.chi2_dof < hi / result.dof
