@@ -291,3 +291,14 @@ def test_import_command_writes_the_robot_and_reports_sources(tmp_path, capsys):
     assert "px2     Tx nominal -425 mm: DH row 'shoulder_lift'" in report
     robot = model.load_robot(out)
     assert robot.imported["format"] == "dh" and robot.n_joints == 6
+
+
+def test_cli_modules_do_not_import_yourdfpy_until_a_urdf_is_read():
+    """yourdfpy pulls in trimesh (~2 s): the command-line front ends must import it lazily."""
+    import subprocess
+    import sys
+
+    code = ("import sys, model.__main__, identify.__main__, model.import_command, model.urdf_import, "
+            "model.dh_import, identify.export_command, identify.export; "
+            "sys.exit(int(any(m in sys.modules for m in ('yourdfpy', 'trimesh'))))")
+    assert subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).parent.parent).returncode == 0
