@@ -11,7 +11,8 @@ __all__ = ["get_argument_parser", "get_compensate_parser", "get_export_parser", 
 def get_argument_parser():
     p = OneLineArgumentParser(prog="python -m identify",
                                 description="Identify robot geometry, stations and tool points from measurements. "
-                                            "'python -m identify compensate -h' for compensation.")
+                                            "'python -m identify compensate -h' for compensation, "
+                                            "'python -m identify export -h' for the calibrated robot file or URDF.")
     p.add_argument("measurements", metavar="MEAS.csv")
     p.add_argument("--robot", default="kr270", help="built-in name or robot TOML file (default kr270)")
     p.add_argument("-o", "--output", default="result.json", metavar="result.json", help="report to write (default result.json)")
