@@ -11,6 +11,13 @@ Python and NumPy allocations, and the process's peak resident size). Then
 
 Targets (issue 4): relaxation < 3 s at 10^4 and < 20 s at 10^5 with peak memory
 < 2 GB; whole default command < 20 s.
+
+Feasibility figures (issue 14, ``--skip-feasibility`` to leave them out): the
+default KR-270 plan with the joint margin 0 and 2 deg (poses on a limit); with
+reflector normals along the tool axis and one tracker 3 m in front
+(3000, 0, 1000) mm, rho0 with visibility against rho0 without it; two
+placements (3000, 0, 1000) and (0, -3000, 1000) mm; a floor keep-out box
+(z <= 0 mm). Every plan is checked against its constraints here.
 """
 
 import argparse
@@ -81,6 +88,49 @@ def command_case(env):
     return {"wall_s": wall, **doc}, done.stdout
 
 
+def feasibility_cases(candidates=10000, seed=0):
+    """Lines of the feasibility figures (in this process)."""
+    import numpy as np
+
+    import doe
+    from doe.feasibility import Feasibility
+    from model import load_robot
+
+    kr270 = load_robot("kr270")
+    normals = kr270.replace(normals=np.tile([1.0, 0.0, 0.0], (3, 1)))
+    floor = kr270.replace(keep_out=((np.array([-5000.0, -5000.0, -1000.0]), np.array([5000.0, 5000.0, 0.0])),))
+    front, side = [3000.0, 0.0, 1000.0], [0.0, -3000.0, 1000.0]
+    cases = [
+        ("kr270, joint margin 0", kr270, dict(joint_margin=0.0)),
+        ("kr270, joint margin 2 deg (default)", kr270, {}),
+        ("kr270 + normals, no tracker (every point seen)", normals, {}),
+        ("kr270 + normals, tracker (3000, 0, 1000)", normals, dict(trackers=[front])),
+        ("kr270 + normals, trackers (3000, 0, 1000), (0, -3000, 1000)", normals, dict(trackers=[front, side])),
+        ("kr270, floor keep-out z <= 0", floor, {}),
+    ]
+    lines = []
+    for label, robot, kw in cases:
+        f = Feasibility.build(robot, **kw)
+        t0 = time.perf_counter()
+        r = doe.design(robot, candidates=candidates, seed=seed, feasibility=f)
+        wall = time.perf_counter() - t0
+        plan = r.plan
+        lim = robot.joint_limits
+        on_limit = int(np.sum(np.isclose(plan.q, lim[:, 0], atol=1e-6) | np.isclose(plan.q, lim[:, 1], atol=1e-6)))
+        ok = bool(np.all(f.feasible(plan.q)))
+        extra = ""
+        if f.has_trackers:
+            st = np.array([f.station_ids.index(s) for s in plan.stations])
+            ok &= bool(np.array_equal(f.visible(plan.q, st), plan.points))
+            per = ", ".join(f"{sid}: {int(np.sum(plan.repeats[st == k]))}" for k, sid in enumerate(f.station_ids))
+            extra = (f"; visible points per measurement {np.sum(plan.points * plan.repeats[:, None]) / r.measurements:.2f}"
+                     f" of {robot.n_points}; measurements per station {per}")
+        lines.append(f"{label}: rho0 {r.rho0 * 1000:.3f} um (bound {r.bound * 1000:.3f} um), {r.poses} poses, "
+                     f"{on_limit} joint values on a limit, constraints hold: {ok}{extra}; "
+                     f"{r.candidates} candidates, {wall:.1f} s")
+    return lines
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--candidates", type=int, nargs="+", default=[10000, 100000])
@@ -88,6 +138,7 @@ def main(argv=None):
                         help="set OPENBLAS/OMP/MKL_NUM_THREADS for the measured processes")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--skip-command", action="store_true")
+    parser.add_argument("--skip-feasibility", action="store_true")
     parser.add_argument("--case", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.case is not None:
@@ -120,6 +171,10 @@ def main(argv=None):
               f"rho0 {r['rho0'] * 1000:.3f} um, bound {r['bound'] * 1000:.3f} um, efficiency "
               f"{r['efficiency']:.6f}, random {r['random_rho0'] * 1000:.3f} um, "
               f"D-optimal {r['d_optimal_rho0'] * 1000:.3f} um, {r['poses']} poses")
+    if not args.skip_feasibility:
+        print("feasibility (N = 18, 10^4 candidates, in this process):")
+        for line in feasibility_cases(seed=args.seed):
+            print("  " + line)
     return 0
 
 

@@ -113,4 +113,19 @@ def design_document(result):
         "time_s": _number(result.time_s),
         "random_rho0": _number(result.random_rho0),
         "d_optimal_rho0": _number(result.d_optimal_rho0),
+        **_feasibility_entry(result),
     }
+
+
+def _feasibility_entry(result):
+    """``feasibility``: the margins, keep-out boxes and tracker placements every pose meets."""
+    f = getattr(result.context, "feasibility", None)
+    if f is None:
+        return {}
+    entry = {"joint_margin": f.joint_margin, "workcell_margin_mm": f.workcell_margin,
+             "keep_out": len(f.keep_out), "link_radius_mm": f.link_radius}
+    if f.has_trackers:
+        entry["acceptance_deg"] = float(f.robot.acceptance_deg)
+        entry["trackers"] = [{"station": sid, "position_mm": [float(v) for v in c]}
+                             for sid, c in zip(f.station_ids, f.trackers)]
+    return {"feasibility": entry}

@@ -359,6 +359,7 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
     else:
         noise = rng.normal(0.0, 1.0, size=y.shape) * float(sigma)
         sigma_out = float(sigma)
+    n_unseen = 0 if visible is None else int(np.sum(~visible))   # the plan's points not seen: not "missing"
     if visible is None:
         keep = _drop_rows(config, config.size, missing, rng)
     else:
@@ -381,7 +382,7 @@ def simulate(robot, plan_or_q, *, rng, sigma=0.01, tracker_noise=None,
                   tracker_noise=tracker_noise, noise=noise[keep], known=known, fix=fix,
                   info={"deviation_std": list(deviation_std[:2]), "stations": stations,
                         **({"nongeometric_std": float(nongeometric_std)} if robot.nongeometric else {}),
-                        "missing": float(missing), "rows_dropped": int(np.sum(~keep))})
+                        "missing": float(missing), "rows_dropped": int(np.sum(~keep)) - n_unseen, "not_visible": n_unseen})
     return measurements, truth
 
 

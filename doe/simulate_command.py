@@ -72,6 +72,8 @@ def run(args):
         truth_text = json.dumps(doc, indent=2) + "\n"
     write_files_atomic([(args.output, csv_text)] + ([(args.truth, truth_text)] if truth_text is not None else []))
     print(f"{args.output}: {measurements.n_configs} measurements, {measurements.n_rows} points "
-          f"({truth.info['rows_dropped']} missing), {len(measurements.station_ids)} station(s), {noise}"
+          f"({truth.info['rows_dropped']} missing"
+          + (f", {truth.info['not_visible']} not visible as the plan says" if plan.has_stations else "")
+          + f"), {len(measurements.station_ids)} station(s), {noise}"
           + (f"; true values in {args.truth}" if args.truth else ""))
     return 0

@@ -241,3 +241,33 @@ def test_simulate_refuses_stations_for_a_plan_with_stations(kr270n, tracked, tmp
     err = capsys.readouterr().err
     assert status == 2 and len(err.strip().splitlines()) == 1 and "--stations" in err
     assert not out.exists()
+
+
+def test_evaluate_uses_the_plans_stations_and_points(kr270n, tracked):
+    # rho0 from the rows of the visible points only, each pose's station its own unknowns,
+    # assembled here from model.unknowns.measurement_jacobian (not doe.information).
+    from doe.evaluate import evaluate
+    from model.unknowns import Unknowns, measurement_jacobian
+
+    _, _, plan = tracked
+    ids = plan.station_ids
+    assert len(ids) == 2                       # both placements used
+    unknowns = Unknowns.build(kr270n, station_ids=ids)
+    st = np.array([ids.index(s) for s in plan.stations])
+    H = measurement_jacobian(kr270n, plan.q, unknowns, station_of_config=st,
+                             station_poses=[(np.eye(3), np.zeros(3))] * 2)       # (m, n_pts, 3, n_x)
+    M = sum(r * H[i, j].T @ H[i, j] for i, r in enumerate(plan.repeats) for j in np.flatnonzero(plan.points[i]))
+    J0 = np.zeros((3, unknowns.size))
+    J0[:, :18] = kr270n.parameter_jacobian(kr270n.test_pose[None], points=kr270n.tcp[None])[0, 0]
+    from model.tool import tcp_sensitivity
+    R0, _ = kr270n.flange_pose(kr270n.test_pose[None])
+    S = tcp_sensitivity(kr270n.tool_points, kr270n.tcp)
+    for j in range(3):
+        J0[:, unknowns.point_slice(j + 1)] = R0[0] @ S[:, j, :]
+    expected = 0.01 * np.sqrt(np.trace(J0 @ np.linalg.solve(M, J0.T)))
+    result = evaluate(kr270n, plan, trials=2, seed=0)
+    assert result.rho0 == pytest.approx(expected, rel=1e-6)
+    assert result.failures == 0 and np.all(np.isfinite(result.errors))
+    # Every point seen from one station would claim better accuracy: the columns matter.
+    from doe.plan import Plan
+    assert evaluate(kr270n, Plan(plan.q, plan.repeats)).rho0 < 0.9 * result.rho0
