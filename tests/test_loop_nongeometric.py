@@ -10,7 +10,6 @@ import json
 
 import numpy as np
 import pytest
-from scipy import stats
 
 import model
 from doe.candidates import generate_candidates
@@ -22,6 +21,7 @@ from identify.compensate_command import with_payload
 from identify.report import result_document
 from model.nongeometric import with_terms
 from model.robot_file import robot_from_dict, robot_to_dict
+from thresholds import chi2_interval, max_abs_z
 
 C_TRUE = {"c2": 0.3734, "c3": 0.3734}
 SIGMA = 0.01
@@ -77,12 +77,11 @@ def test_compliance_estimates_are_honest_and_the_geometric_fit_is_not(kr270, gra
         for name in z:
             k = r.unknowns.index(name)
             z[name].append((r.estimate[k] - C_TRUE[name]) / r.std[k])
-    a = 1.25e-4
+    lo, hi = chi2_interval(n - 1, k=4)
     for name, values in z.items():
         values = np.array(values)
-        assert abs(values.mean()) < stats.norm.ppf(1 - a) / np.sqrt(n), (name, values)
-        s = (n - 1) * values.var(ddof=1)
-        assert stats.chi2.ppf(a, n - 1) < s < stats.chi2.ppf(1 - a, n - 1), (name, values)
+        assert abs(values.mean()) < max_abs_z(4) / np.sqrt(n), (name, values)
+        assert lo < (n - 1) * values.var(ddof=1) < hi, (name, values)
 
 
 def test_noise_free_simulate_identify_compensate_puts_the_true_tcp_on_target(gravity, poses):
