@@ -118,7 +118,10 @@ def _tradeoff_figure(document, result):
     finite = [v for v in values if v is not None and np.isfinite(v) and v > 0]
     if finite and max(finite) / min(finite) > 5:
         ax.set_yscale("log")
-    ax.xaxis.get_major_locator().set_params(integer=True)
+    ax.xaxis.set_major_locator(plt.MaxNLocator(integer=True))
+    lo, hi = ax.get_xlim()
+    if hi - lo < 4:
+        ax.set_xlim((lo + hi) / 2 - 2, (lo + hi) / 2 + 2)
     ax.set_xlabel("number of distinct poses m")
     ax.set_ylabel("rho0 [mm]")
     ax.legend(fontsize=8)

@@ -1,7 +1,7 @@
 """A plan drawn as the robot in 3-D at each of its poses (figure of the HTML reports).
 
-The stick figure of a pose joins the base origin, the joint origins
-(:meth:`model.robot.Robot.joint_origins`), the flange origin and the TCP, all
+The stick figure of a pose joins the base origin, the joint origins and the
+flange origin (:meth:`model.robot.Robot.skeleton`) and the TCP, all
 from the robot's own kinematics (nominal geometry), in the robot base frame
 [mm]. The reference points are dots; the work-cell box is a wire frame; keep-out
 boxes are red translucent boxes; tracker placements are black triangles; test
@@ -39,13 +39,16 @@ def _box_faces(lo, hi):
 
 
 def _skeleton(robot, q):
-    """Polyline points per pose: base origin, joint origins, flange origin, TCP [mm]: (K, n, 3)."""
+    """Stick figure and reference points of each pose, from one chain evaluation (nominal geometry).
+
+    Returns the polyline base origin, joint origins, flange origin, TCP: (K, n_joints + 3, 3) [mm],
+    and the reference points: (K, n_points, 3) [mm].
+    """
     q = np.atleast_2d(q)
-    joints = robot.joint_origins(q)
-    _, flange = robot.flange_pose(q)
-    tcp = robot.positions(q, points=np.asarray(robot.tcp, float)[None, :])[:, 0]
+    points = np.vstack([robot.tool_points, np.asarray(robot.tcp, float)[None, :]])
+    _, origins, positions = robot.skeleton(q, points=points)
     base = np.zeros((q.shape[0], 1, 3))
-    return np.concatenate([base, joints, flange[:, None], tcp[:, None]], axis=1)
+    return np.concatenate([base, origins, positions[:, -1:]], axis=1), positions[:, :-1]
 
 
 def plan_figure(robot, q, *, test_poses=None, trackers=None, stations=(), keep_out=None, title=None):
@@ -75,8 +78,7 @@ def plan_figure(robot, q, *, test_poses=None, trackers=None, stations=(), keep_o
 
     fig = plt.figure(figsize=(8.5, 6.8))
     ax = fig.add_subplot(projection="3d")
-    bones = _skeleton(robot, q)
-    points = robot.positions(np.atleast_2d(q))
+    bones, points = _skeleton(robot, q)
     colours = plt.get_cmap("viridis")(np.linspace(0.0, 0.9, max(len(bones), 1)))
     extent = [bones.reshape(-1, 3), points.reshape(-1, 3)]
     for k, (bone, colour) in enumerate(zip(bones, colours)):
@@ -86,7 +88,7 @@ def plan_figure(robot, q, *, test_poses=None, trackers=None, stations=(), keep_o
     ax.plot(*points.reshape(-1, 3).T, ".", color="0.35", ms=2.5, label="reference points")
     ax.plot([], [], "-", color=colours[0], label=f"plan poses (1-{len(bones)}, pose number at the TCP)")
     if test_poses is not None:
-        tp = _skeleton(robot, test_poses)
+        tp, _ = _skeleton(robot, test_poses)
         extent.append(tp.reshape(-1, 3))
         for k, bone in enumerate(tp):
             ax.plot(*bone.T, "--", color="tab:red", lw=2.0, label="test pose" if k == 0 else None)

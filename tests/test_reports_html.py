@@ -209,25 +209,16 @@ def test_outliers_of_result_json_are_listed_and_marked(reports):
 
 
 def test_plan_figure_draws_trackers_keep_out_boxes_and_station_columns():
-    # Plans with tracker placements (issue 14): a plan and a robot carrying them, as doe.plan and
-    # model.Robot hold them (stations per pose, trackers by station id, visible points, keep_out).
-    from types import SimpleNamespace
-
+    # A plan with tracker placements and a robot with a keep-out box (issue 14), as doe.plan.Plan
+    # and model.Robot carry them: stations per pose, trackers by station id, visible points.
     from doe.design_html import plan_section
 
-    robot = model.load_robot("kr270")
-
-    class WithKeepOut:
-        keep_out = ((np.array([500.0, -500.0, 0.0]), np.array([900.0, 500.0, 400.0])),)
-
-        def __getattr__(self, name):
-            return getattr(robot, name)
-
-    q = KR_PLAN.q[:4]
-    plan = SimpleNamespace(q=q, repeats=np.ones(4, int), pose_ids=(), poses=4, stations=("S1", "S1", "S2", "S2"),
-                           trackers={"S1": np.array([3000.0, 0.0, 500.0]), "S2": np.array([0.0, 3000.0, 500.0])},
-                           points=np.array([[1, 1, 0], [1, 1, 1], [0, 1, 1], [1, 0, 1]], bool))
-    html = plan_section(WithKeepOut(), plan, robot.test_pose[None, :])
+    robot = model.load_robot("kr270").replace(
+        keep_out=((np.array([500.0, -500.0, 0.0]), np.array([900.0, 500.0, 400.0])),))
+    plan = Plan(KR_PLAN.q[:4], np.ones(4, int), stations=("S1", "S1", "S2", "S2"),
+                trackers={"S1": np.array([3000.0, 0.0, 500.0]), "S2": np.array([0.0, 3000.0, 500.0])},
+                points=np.array([[1, 1, 0], [1, 1, 1], [0, 1, 1], [1, 0, 1]], bool))
+    html = plan_section(robot, plan, robot.test_pose[None, :])
     assert "<th>station</th>" in html and "<td>1;2</td>" in html and "<td>2;3</td>" in html
     assert "keep-out" in html and "tracker placements" in html
     svg = _figures(html)[0]
