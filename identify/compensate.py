@@ -527,8 +527,16 @@ def compensate_poses(model, goal_R, goal_p, q_nominal, *, position_only=False, m
         hint = "" if position_only or n >= 6 else \
             f" (a robot with {n} joints cannot match a full pose; use --position-only)"
         failed = rows[~sol.converged]
+        if failed.size and not hint:
+            # Newton wandering off from a nearly singular start: say so.
+            A = task_jacobian(nominal, q[failed], tool.origin, position_only, orientation_length)
+            s = np.linalg.svd(A, compute_uv=False)
+            ratio = s[:, rank - 1] / s[:, 0]
         mark(failed, [f"the identified robot cannot reach the {what} (error {err_p[k]:.3g} mm, "
-                      f"{np.degrees(err_r[k]):.3g} deg after {max_iterations} iterations){hint}" for k in failed])
+                      f"{np.degrees(err_r[k]):.3g} deg after {max_iterations} iterations){hint}"
+                      + (f"; the target is close to a singularity (singular value ratio {ratio[i]:.2g})"
+                         if not hint and ratio[i] < 10 * singular_tolerance else "")
+                      for i, k in enumerate(failed)])
     qc = wrap_into_limits(nominal, qc)
     if check_limits:
         outside = np.flatnonzero(~nominal.within_limits(qc))

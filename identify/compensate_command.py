@@ -237,10 +237,7 @@ def _fmt(v, digits=9):
 
 
 def run(args):
-    from model.inverse_kinematics import branch_solutions
-    from model.orientation import ORIENTATION_COLUMNS, orientation_from_rotation, rotation_from_orientation
-
-    from .compensate import OK, TargetError, compensate, compensate_poses, generic_rank, predicted_tcp_error
+    from .compensate import OK, TargetError, compensate, compensate_poses, predicted_tcp_error
     from .measurements import radians_message
 
     check_outputs([("-o", args.output)], [("targets file", args.targets), ("result file", args.result)])
@@ -252,117 +249,137 @@ def run(args):
         model = with_payload(model, args.payload)
     robot = model.nominal
     program = read_program(args.targets, robot, getattr(args, "orientation", None))
-    K = len(program.rows)
     status = [p or OK for p in program.problems]
     tool_nominal, _ = model.tool_frames(production)
 
-    def fail_first():
+    def refuse_first_failure():
         bad = [k for k, s in enumerate(status) if s != OK]
         if bad and not keep_going:
             raise DataFileError(args.targets, status[bad[0]], program.lines[bad[0]])
 
-    fail_first()
-    if not program.cartesian:
-        if user is not None:
-            raise UserError("--user-frame applies to Cartesian targets (x,y,z and orientation columns); "
-                            f"{args.targets} has joint targets")
-        radians = radians_message(program.q, robot, str(args.targets))
-        if radians:
-            print(f"{PROG}: warning: {radians}", file=sys.stderr)
-        q_nominal = program.q
-        try:
-            result = compensate(model, q_nominal, position_only=args.position_only, production_tool=production,
-                                keep_going=keep_going)
-        except TargetError as e:
-            raise DataFileError(args.targets, e.message, program.lines[e.row]) from None
-        convention = getattr(args, "orientation", None)
-        if output_mode == "cartesian" and convention is None:
-            raise UserError("--output cartesian with joint targets: choose the columns to write with "
-                            "--orientation abc|wpr|quat|rotvec")
-    else:
-        convention = program.convention
-        usable = np.array([s == OK for s in status])
-        R_target = np.tile(np.eye(3), (K, 1, 1))
-        p_target = np.zeros((K, 3))
-        R_target[usable] = rotation_from_orientation(program.orientation[usable], convention)
-        p_target[usable] = program.xyz[usable]
-        if user is not None:
-            R_user, t_user = user
-            R_target, p_target = R_user @ R_target, t_user + p_target @ R_user.T
-        # The nominal solution (what the controller would do), on the branch of the hints or of
-        # the program's continuity; a robot that cannot orient its tool is matched in position.
-        nominal_position_only = generic_rank(robot, False) < 6
-        q_nominal = np.zeros((K, robot.n_joints))
-        rows = np.flatnonzero(usable)
-        if rows.size:
-            hints = None if program.q is None else program.q[rows]
-            sol = branch_solutions(robot, tool_nominal, R_target[rows], p_target[rows], hints=hints,
-                                   position_only=nominal_position_only, stop_on_failure=not keep_going)
-            q_nominal[rows] = np.where(sol.converged[:, None], sol.q, 0.0)
-            for k in rows[~sol.converged]:
-                status[k] = "out of reach: the nominal robot has no solution within the joint limits"
-        fail_first()
-        try:
-            result = compensate_poses(model, R_target, p_target, q_nominal, position_only=args.position_only,
+    refuse_first_failure()
+    try:
+        if program.cartesian:
+            convention = program.convention
+            R_goal, p_goal = _goal_poses(program, status, user)
+            q_nominal = _nominal_joints(robot, tool_nominal, R_goal, p_goal, program, status, keep_going)
+            refuse_first_failure()
+            result = compensate_poses(model, R_goal, p_goal, q_nominal, position_only=args.position_only,
                                       production_tool=production, keep_going=keep_going, status=status)
-        except TargetError as e:
-            raise DataFileError(args.targets, e.message, program.lines[e.row]) from None
+        else:
+            convention = getattr(args, "orientation", None)
+            if user is not None:
+                raise UserError("--user-frame applies to Cartesian targets (x,y,z and orientation columns); "
+                                f"{args.targets} has joint targets")
+            if output_mode == "cartesian" and convention is None:
+                raise UserError("--output cartesian with joint targets: choose the columns to write with "
+                                "--orientation abc|wpr|quat|rotvec")
+            radians = radians_message(program.q, robot, str(args.targets))
+            if radians:
+                print(f"{PROG}: warning: {radians}", file=sys.stderr)
+            result = compensate(model, program.q, position_only=args.position_only, production_tool=production,
+                                keep_going=keep_going)
+    except TargetError as e:
+        raise DataFileError(args.targets, e.message, program.lines[e.row]) from None
     ok = result.ok
-    status = result.status
-    tcp = None if production is None else production.origin
-    error = np.full(K, np.nan)
+    error = np.full(len(ok), np.nan)
     if np.any(ok):
-        error[ok] = predicted_tcp_error(model, result.q[ok], tcp=tcp)
-    dq_max = result.dq_max
-    _warn_large_changes(args.targets, program.lines, dq_max, ok)
-
-    # Corrected columns.
-    joint_names = [f"q{k}" for k in range(1, robot.n_joints + 1)]
-    corrected = {}
-    if output_mode == "cartesian":
-        R_F, o_F = robot.flange_pose(result.q)
-        R_out, p_out = R_F @ tool_nominal.rotation, o_F + R_F @ tool_nominal.origin
-        if user is not None:
-            R_user, t_user = user
-            R_out, p_out = R_user.T @ R_out, (p_out - t_user) @ R_user
-        angles = orientation_from_rotation(R_out, convention)
-        digits = 12 if convention == "quat" else 9
-        for i, c in enumerate("xyz"):
-            corrected[c] = [_fmt(v) for v in p_out[:, i]]
-        for i, c in enumerate(ORIENTATION_COLUMNS[convention]):
-            corrected[c] = [_fmt(v, digits) for v in angles[:, i]]
-        if program.q is not None or not program.cartesian:
-            for j, c in enumerate(joint_names):
-                corrected[c] = [_fmt(v) for v in result.q[:, j]]
-    else:
-        for j, c in enumerate(joint_names):
-            corrected[c] = [_fmt(v) for v in result.q[:, j]]
-    header = [h for h in program.header if h not in ADDED_COLUMNS]
-    out_header = header + [c for c in corrected if c not in header] + list(ADDED_COLUMNS)
-    position = {h: i for i, h in enumerate(program.header)}
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(out_header)
-    for k, cells in enumerate(program.rows):
-        out = []
-        for h in out_header[:-len(ADDED_COLUMNS)]:
-            if h in corrected:
-                out.append(corrected[h][k] if ok[k] else "")
-            else:
-                out.append(cells[position[h]])
-        out += [f"{error[k]:.6f}", f"{dq_max[k]:.6f}", OK] if ok[k] else ["", "", status[k]]
-        writer.writerow(out)
+        error[ok] = predicted_tcp_error(model, result.q[ok], tcp=None if production is None else production.origin)
+    _warn_large_changes(args.targets, program.lines, result.dq_max, ok)
+    corrected = _corrected_columns(robot, result.q, tool_nominal, user, convention, output_mode, program)
+    text = _program_csv(program, corrected, ok, error, result.dq_max, result.status)
     n_failed = int(np.sum(~ok))
     if n_failed:
-        print(f"{PROG}: warning: {args.targets}: {n_failed} of {K} target(s) could not be corrected "
+        print(f"{PROG}: warning: {args.targets}: {n_failed} of {len(ok)} target(s) could not be corrected "
               "(see the status column; their corrected cells are empty)", file=sys.stderr)
     if args.output:
-        write_text_atomic(args.output, buf.getvalue())
+        write_text_atomic(args.output, text)
         span = f"; predicted TCP error {np.min(error[ok]):.4f} to {np.max(error[ok]):.4f} mm" if np.any(ok) else ""
         print(f"{args.output}: {int(np.sum(ok))} corrected target(s){span}", file=sys.stderr)
     else:
-        sys.stdout.write(buf.getvalue())
+        sys.stdout.write(text)
     return 0
+
+
+def _goal_poses(program, status, user):
+    """Tool-frame goals in the robot base frame: R (K, 3, 3), p (K, 3) [mm] (identity for unusable rows)."""
+    from model.orientation import rotation_from_orientation
+
+    from .compensate import OK
+
+    K = len(program.rows)
+    usable = np.array([s == OK for s in status])
+    R = np.tile(np.eye(3), (K, 1, 1))
+    p = np.zeros((K, 3))
+    R[usable] = rotation_from_orientation(program.orientation[usable], program.convention)
+    p[usable] = program.xyz[usable]
+    if user is not None:
+        R_user, t_user = user
+        R, p = R_user @ R, t_user + p @ R_user.T
+    return R, p
+
+
+def _nominal_joints(robot, tool, R_goal, p_goal, program, status, keep_going):
+    """The nominal robot's joints at each goal (what the controller would do), on the branch of the
+    joint columns or of the program's continuity; unreachable rows are marked in ``status``.
+    A robot that cannot orient its tool (fewer than 6 joints) is matched in position."""
+    from model.inverse_kinematics import branch_solutions
+
+    from .compensate import OK, generic_rank
+
+    q = np.zeros((len(status), robot.n_joints))
+    rows = np.flatnonzero([s == OK for s in status])
+    if rows.size:
+        hints = None if program.q is None else program.q[rows]
+        sol = branch_solutions(robot, tool, R_goal[rows], p_goal[rows], hints=hints,
+                               position_only=generic_rank(robot, False) < 6, stop_on_failure=not keep_going)
+        q[rows] = np.where(sol.converged[:, None], sol.q, 0.0)
+        for k in rows[~sol.converged]:
+            status[k] = "out of reach: the nominal robot has no solution within the joint limits"
+    return q
+
+
+def _corrected_columns(robot, q, tool_nominal, user, convention, output_mode, program):
+    """Column name -> formatted cells of the corrected values (joints, or the pose for the nominal
+    controller: nominal forward kinematics of ``q`` with the nominal tool, in the user frame)."""
+    from model.orientation import ORIENTATION_COLUMNS, orientation_from_rotation
+
+    corrected = {}
+    if output_mode == "cartesian":
+        R_F, o_F = robot.flange_pose(q)
+        R, p = R_F @ tool_nominal.rotation, o_F + R_F @ tool_nominal.origin
+        if user is not None:
+            R_user, t_user = user
+            R, p = R_user.T @ R, (p - t_user) @ R_user
+        angles = orientation_from_rotation(R, convention)
+        digits = 12 if convention == "quat" else 9
+        for i, c in enumerate("xyz"):
+            corrected[c] = [_fmt(v) for v in p[:, i]]
+        for i, c in enumerate(ORIENTATION_COLUMNS[convention]):
+            corrected[c] = [_fmt(v, digits) for v in angles[:, i]]
+        if program.cartesian and program.q is None:
+            return corrected          # no joint columns to update
+    for j in range(robot.n_joints):
+        corrected[f"q{j + 1}"] = [_fmt(v) for v in q[:, j]]
+    return corrected
+
+
+def _program_csv(program, corrected, ok, error, dq_max, status):
+    """The output CSV: the input's columns with the corrected ones replaced (missing ones appended),
+    then error, dq_max, status; a failed row keeps its other cells, its corrected cells empty."""
+    from .compensate import OK
+
+    header = [h for h in program.header if h not in ADDED_COLUMNS]
+    out_header = header + [c for c in corrected if c not in header]
+    position = {h: i for i, h in enumerate(program.header)}
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(out_header + list(ADDED_COLUMNS))
+    for k, cells in enumerate(program.rows):
+        out = [(corrected[h][k] if ok[k] else "") if h in corrected else cells[position[h]] for h in out_header]
+        out += [f"{error[k]:.6f}", f"{dq_max[k]:.6f}", OK] if ok[k] else ["", "", status[k]]
+        writer.writerow(out)
+    return buf.getvalue()
 
 
 def _warn_large_changes(path, lines, dq_max, ok, listed=5):

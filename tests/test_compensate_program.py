@@ -369,3 +369,43 @@ def test_predicted_error_of_cartesian_targets_is_the_actual_one_over_seeds(kr270
                                        rtol=1e-5, atol=2e-6)
     lo, hi = stats.chi2.ppf([5e-4, 1 - 5e-4], n_x)
     assert lo < mahalanobis < hi, (mahalanobis, lo, hi)
+
+
+def test_joint_program_as_cartesian_output_and_position_only(exact, kr270, capsys):
+    d, truth = exact
+    q = _program(kr270, 6, seed=31)
+    targets = d / "joints_in.csv"
+    targets.write_text("q1,q2,q3,q4,q5,q6\n" + "".join(",".join(repr(float(v)) for v in r) + "\n" for r in q))
+    result = str(d / "result.json")
+    out = d / "joints_as_wpr.csv"
+    assert identify_main(["compensate", str(targets), "--result", result, "--output", "cartesian",
+                          "--orientation", "wpr", "-o", str(out)]) == 0
+    rows = _read(out)
+    assert list(rows[0]) == ["q1", "q2", "q3", "q4", "q5", "q6", "x", "y", "z", "w", "p", "r", "error", "dq_max",
+                             "status"]
+    R_cmd, p_cmd = _pose_columns(rows, "wpr")
+    tool = ToolFrame.at(kr270.tcp)
+    R_goal, p_goal = tool_pose(kr270, tool, q)
+    controller = solve_pose(kr270, tool, R_cmd, p_cmd, _joints(rows))
+    true_robot, true_tool = _true_tool(kr270, truth, None)
+    R_true, p_true = tool_pose(true_robot, true_tool, controller.q)
+    assert np.max(np.linalg.norm(p_true - p_goal, axis=1)) < 1e-6 and np.max(_angle_deg(R_true, R_goal)) < 1e-6
+    # --position-only on Cartesian targets: the TCP on target, a smaller joint change than the full pose.
+    cart = d / "pos_only.csv"
+    _write_cartesian(cart, R_goal, p_goal, "abc", q=q)
+    runs = {}
+    for flag in ([], ["--position-only"]):
+        o = d / f"pos_only_out{len(flag)}.csv"
+        assert identify_main(["compensate", str(cart), "--result", result, "-o", str(o)] + flag) == 0
+        runs[len(flag)] = _joints(_read(o))
+    p_true = tool_pose(true_robot, true_tool, runs[1])[1]
+    assert np.max(np.linalg.norm(p_true - p_goal, axis=1)) < 1e-6
+    assert np.all(np.linalg.norm(runs[1] - q, axis=1) <= np.linalg.norm(runs[0] - q, axis=1) + 1e-9)
+    capsys.readouterr()
+    for flags, message in [(["--tcp", "1,2,3", "--tool-frame", "1,2,3,0,0,0"], "give one"),
+                           (["--tcp", "1,2"], "--tcp '1,2': expected X,Y,Z"),
+                           (["--user-frame", "0,0,0,0,0,0"], "--user-frame applies to Cartesian targets"),
+                           (["--output", "cartesian"], "choose the columns to write with --orientation")]:
+        assert identify_main(["compensate", str(targets), "--result", result] + flags) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
