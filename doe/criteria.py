@@ -255,6 +255,18 @@ class Criterion:
         None when they are not (E), or when M is singular."""
         return None
 
+    def blockwise(self, M, F_sample):
+        """The criterion whose :meth:`sensitivities` at M are a function of each candidate's rows
+        alone, so that blocks of candidates give the same :math:`d_i` as all of them at once and
+        ``reference(M) / max_i d_i`` over the blocks is the certificate (``F_sample``: rows of
+        candidates that choose what the certificate depends on, for E). L and D: itself."""
+        return self
+
+    def tolerated_value(self, best, tolerance):
+        r"""Largest value whose efficiency against a design of value ``best`` is ``1 - tolerance``:
+        :math:`\Phi_{best}/(1 - \epsilon)` (test-pose, A, E; D overrides)."""
+        return best / (1.0 - tolerance)
+
     def efficiency(self, M, F):
         """Lower bound on Phi-efficiency: ``reference(M) / max_i d_i`` (see subclasses)."""
         d = self.sensitivities(M, F)
@@ -403,6 +415,10 @@ class DCriterion(Criterion):
     def spec_value(self, M):
         return self.value(M) + self.log_scale
 
+    def tolerated_value(self, best, tolerance):
+        r"""D-efficiency :math:`\exp((\Phi_{best} - \Phi)/p) = 1 - \epsilon` solved for :math:`\Phi`."""
+        return best - self.p * np.log1p(-tolerance)
+
     def gradient(self, M):
         Minv = np.linalg.inv(M)
         G = -Minv
@@ -498,15 +514,32 @@ class ECriterion(Criterion):
     name = "E"
     exponent = 0.5
 
-    def __init__(self, n_parameters, parameter_scale=None, eigen_tolerance=0.05, dual=None):
+    def __init__(self, n_parameters, parameter_scale=None, eigen_tolerance=0.05, dual=None, dual_only=False):
         self.p = int(n_parameters)
         self.s = np.ones(self.p) if parameter_scale is None else np.asarray(parameter_scale, float)
         self.eigen_tolerance = eigen_tolerance
         self.dual = None if dual is None else np.asarray(dual, dtype=float)
+        self.dual_only = bool(dual_only and dual is not None)
 
     def with_dual(self, Z):
         """The same criterion whose certificate also tries the PSD matrix Z (e.g. an SDP dual)."""
         return ECriterion(self.p, self.s, self.eigen_tolerance, Z)
+
+    def blockwise(self, M, F_sample):
+        r"""The criterion whose certificate uses one PSD matrix :math:`Z = \sum_k \alpha_k z_k z_k^T`
+        for every candidate: the mixture :math:`\alpha` chosen on ``F_sample`` (any :math:`\alpha`
+        on the simplex gives a valid bound, see :meth:`efficiency`), or the SDP dual when that
+        bound is smaller there."""
+        z, alpha, _ = self._mixture(M, np.asarray(F_sample, dtype=float))
+        Z = (z * alpha) @ z.T
+        if self.dual is not None:
+            mine = ECriterion(self.p, self.s, self.eigen_tolerance, Z, dual_only=True)
+            theirs = ECriterion(self.p, self.s, self.eigen_tolerance, self.dual, dual_only=True)
+            d_mine, d_theirs = mine._dual_mixture(F_sample), theirs._dual_mixture(F_sample)
+            if d_theirs is not None and (d_mine is None or np.max(d_theirs) < np.max(d_mine)):
+                return theirs
+            return mine
+        return ECriterion(self.p, self.s, self.eigen_tolerance, Z, dual_only=True)
 
     def _schur(self, M):
         M = np.asarray(M, dtype=float)
@@ -548,21 +581,26 @@ class ECriterion(Criterion):
     def reference(self, M):
         return 1.0 / self.value(M)
 
-    def _eigen_mixture(self, M, F):
+    def _mixture(self, M, F):
+        """Directions z (n, k), the mixture alpha (k,) minimising max_i g_i over F, and g (K,)."""
         from scipy.optimize import linprog
 
         z, lam = self._directions(M)
         K, r, n = F.shape
         G = np.sum((F.reshape(K * r, n) @ z).reshape(K, r, -1) ** 2, axis=1)   # (K, n_dirs)
         if G.shape[1] == 1:
-            return G[:, 0]
+            return z, np.ones(1), G[:, 0]
         # min_{alpha, t} t  s.t.  G alpha <= t, sum alpha = 1, alpha >= 0
         k = G.shape[1]
         res = linprog(np.r_[np.zeros(k), 1.0], A_ub=np.c_[G, -np.ones(K)], b_ub=np.zeros(K),
                       A_eq=np.r_[np.ones(k), 0.0][None, :], b_eq=[1.0],
                       bounds=[(0, None)] * k + [(None, None)], method="highs")
-        alpha = res.x[:k] if res.status == 0 else np.eye(k)[0]
-        return G @ alpha
+        alpha = np.maximum(res.x[:k], 0.0) if res.status == 0 else np.eye(k)[0]
+        alpha = alpha / alpha.sum()
+        return z, alpha, G @ alpha
+
+    def _eigen_mixture(self, M, F):
+        return self._mixture(M, F)[2]
 
     def _dual_mixture(self, F):
         Z = 0.5 * (self.dual + self.dual.T)
@@ -583,6 +621,10 @@ class ECriterion(Criterion):
         matrix Z (:meth:`with_dual`), :math:`g_i = \mathrm{tr}(F_i Z F_i^T) /
         \mathrm{tr}(\mathrm{diag}(s_\pi^2) Z_{\pi\pi})`; whichever bound is smaller.
         """
+        if self.dual_only:
+            g = self._dual_mixture(np.asarray(F, dtype=float))
+            if g is not None:
+                return g
         g = self._eigen_mixture(M, F)
         if self.dual is not None:
             g2 = self._dual_mixture(F)

@@ -81,14 +81,38 @@ def tradeoff_lines(rows, N):
     return lines
 
 
+def _process_started():
+    """perf_counter() value when this process started, when it runs ``python -m doe`` (Linux
+    /proc); else now (called in another program's process)."""
+    import os
+    import time
+
+    now = time.perf_counter()
+    main = os.path.abspath(sys.argv[0]) if sys.argv and sys.argv[0] else ""
+    if os.path.basename(main) != "__main__.py" or os.path.basename(os.path.dirname(main)) != "doe":
+        return now
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = float(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+        elapsed = uptime - start_ticks / os.sysconf("SC_CLK_TCK")
+        return now - elapsed if 0.0 <= elapsed < 3600.0 else now
+    except (OSError, ValueError, IndexError):
+        return now
+
+
 def run(args):
+    import time
+
+    started = _process_started()               # the time printed is the whole command's
     from identify.measurements import radians_message
     from model import load_robot
     from model.unknowns import parse_known
 
     from .candidates import read_candidates
     from .feasibility import Feasibility, parse_tracker
-    from .optimal_design import design, smallest_measurements, tradeoff
+    from .optimal_design import design, design_at, smallest_measurements, tradeoff
     from .plan import plan_to_csv
     from .result import design_document
 
@@ -141,12 +165,21 @@ def run(args):
     if args.target_rho0 is not None:
         with Progress(label="doe design") as progress:
             target = smallest_measurements(result, args.target_rho0, poses=args.poses, progress=progress)
+            # The plan written (and design.json) is the one of the N reported.
+            tradeoff_doc = doc.get("tradeoff")
+            result = design_at(result, target, poses=args.poses, progress=progress)
+        doc = design_document(result)
+        if tradeoff_doc is not None:
+            doc["tradeoff_measurements"] = int(args.measurements)
+            doc["tradeoff"] = tradeoff_doc
         line = (f"target rho0 {args.target_rho0:g} mm: reached with N = {target['measurements']} "
-                f"measurements on {target['poses']} poses (rho0 = {target['rho0']:.6g} mm)")
+                f"measurements on {target['poses']} poses (rho0 = {target['rho0']:.6g} mm, bound "
+                f"{result.bound:.6g} mm); this plan is the one written")
         print(line)
         printed.append(line)
         doc["target"] = {"rho0": target["target"], "measurements": target["measurements"],
                          "poses": target["poses"], "achieved_rho0": target["rho0"]}
+    doc["time_s"] = time.perf_counter() - started               # the whole command's
     plan_text = plan_to_csv(result.plan)
     report_text = json.dumps(doc, indent=2) + "\n"
     files = [(out_plan, plan_text), (out_report, report_text)]
@@ -162,5 +195,5 @@ def run(args):
     # Whole or not at all: a failed report leaves the previous plan as it was.
     write_files_atomic(files)
     print(f"wrote {out_plan} and {out_report}" + (f" and {out_html}" if out_html is not None else "")
-          + f" ({result.time_s:.1f} s)")
+          + f" ({time.perf_counter() - started:.1f} s)")
     return 0

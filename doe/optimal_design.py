@@ -26,12 +26,17 @@ from .criteria import CRITERIA, condition_number, information, make_criterion
 from .information import measurement_rows, plan_rho0, test_pose_rows
 from .plan import Plan
 from .refinement import refine_poses
-from .relaxation import column_scale, solve_relaxation
+from .candidate_rows import CandidateRows, rows_in_blocks
+from .relaxation import RelaxedDesign, solve_relaxation, solve_relaxation_streamed
 from .result import DesignResult
 from .rounding import exact_design
 
-__all__ = ["design", "DesignSpace", "minimum_poses", "check_candidates", "tradeoff", "smallest_measurements",
+__all__ = ["design", "design_at", "DesignSpace", "minimum_poses", "check_candidates", "tradeoff", "smallest_measurements",
            "tradeoff_poses"]
+
+
+#: Distinct poses above which the comparison (D-optimal) plan is not refined.
+COMPARISON_REFINE_LIMIT = 24
 
 
 def _rigid_dof(tool_points):
@@ -123,28 +128,10 @@ def check_candidates(robot, unknowns, q, F, *, source="the candidates", hint="gi
                                f"{unknowns.size}); {hint}", unknowns.names)
 
 
-def _rows_scaled(robot, q, unknowns, scale=None, chunk=16384, station=None, visible=None):
+def _rows_scaled(robot, q, unknowns, scale=None, station=None, visible=None):
     """Measurement rows of many configurations, computed in blocks: (K, rows, n_x), optionally scaled
     (``station``, ``visible``: see :func:`doe.information.measurement_rows`)."""
-    q = robot.check_joints(q)
-    K = q.shape[0]
-
-    def block(a, b):
-        kw = {}
-        if station is not None:
-            kw["station"] = station[a:b]
-        if visible is not None:
-            kw["visible"] = visible[a:b]
-        return measurement_rows(robot, q[a:b], unknowns, **kw)
-
-    first = block(0, min(chunk, K))
-    out = np.empty((K,) + first.shape[1:])
-    out[:first.shape[0]] = first
-    for start in range(chunk, K, chunk):
-        out[start:start + chunk] = block(start, start + chunk)
-    if scale is not None:
-        out *= scale
-    return out
+    return rows_in_blocks(robot, q, unknowns, scale, station=station, visible=visible)
 
 
 class DesignSpace:
@@ -174,10 +161,15 @@ class DesignSpace:
         Tracker placement of each candidate (with ``feasibility.trackers``).
     visible : bool array (K, n_points), optional
         The points each candidate shows its tracker.
+    memory : int
+        Bytes the rows of every candidate may take in memory; beyond, they are computed
+        again block by block at every pass over the candidates
+        (:class:`doe.candidate_rows.CandidateRows`) and the relaxations are solved by
+        column generation (:func:`doe.relaxation.solve_relaxation_streamed`).
     """
 
     def __init__(self, robot, unknowns, candidates, test_poses, sigma, *, pool_size=300, spread_size=200,
-                 seed=0, rows=None, feasibility=None, station=None, visible=None):
+                 seed=0, rows=None, feasibility=None, station=None, visible=None, memory=2 ** 28):
         from .feasibility import Feasibility
 
         self.robot = robot
@@ -192,11 +184,9 @@ class DesignSpace:
         self.spread_size = spread_size
         self.seed = seed
         self._pools = {}
-        F = (_rows_scaled(robot, self.q, unknowns, station=self.station, visible=self.visible)
-             if rows is None else rows)
-        self.scale = column_scale(F)
-        F *= self.scale
-        self.F = F
+        self.rows = CandidateRows(robot, unknowns, self.q, rows=rows, memory=memory, seed=seed,
+                                  station=self.station, visible=self.visible)
+        self.scale = self.rows.scale
         self.J0 = test_pose_rows(robot, self.test_poses, unknowns)
         self._criteria = {}
         self._relaxed = {}
@@ -206,6 +196,11 @@ class DesignSpace:
     @property
     def K(self):
         return self.q.shape[0]
+
+    @property
+    def F(self):
+        """Column-scaled rows of every candidate (K, rows, n_x), when they are held in memory."""
+        return self.rows.F
 
     def criterion(self, name):
         if name not in self._criteria:
@@ -221,7 +216,22 @@ class DesignSpace:
         comparison plans, whose relaxed weights only seed the exchange.
         """
         if name not in self._relaxed:
-            rd = solve_relaxation(self.F, self.criterion(name), method=method)
+            main = next(iter(self._relaxed.values()), None)
+            if self.rows.held:
+                rd = solve_relaxation(self.F, self.criterion(name), method=method)
+            elif method == "first-order" and main is not None and main.held is not None:
+                # A comparison plan's seed at column-generation scale: the first-order design
+                # on the candidates the main relaxation held (certified over those only).
+                sub = solve_relaxation(self.rows.rows(main.held), self.criterion(name), method=method)
+                w = np.zeros(self.K)
+                w[main.held] = sub.weights
+                rd = RelaxedDesign(w, sub.value, sub.efficiency, sub.criterion, sub.status, sub.solver,
+                                   sub.rounds, main.held[sub.working_set],
+                                   sub.messages + [f"solved over the {main.held.size} candidates held by "
+                                                   f"the {main.criterion} relaxation (certificate over them)"],
+                                   sub.time_s, sub.timings, held=main.held)
+            else:
+                rd = solve_relaxation_streamed(self.rows, self.criterion(name), method=method, seed=self.seed)
             self.messages += [f"{name} relaxation: {m}" for m in rd.messages]
             self._relaxed[name] = rd
         return self._relaxed[name]
@@ -238,7 +248,12 @@ class DesignSpace:
         if name not in self._pools:
             rd = self.relaxed(name)
             crit = self.criterion(name)
-            d = crit.sensitivities(information(self.F, rd.weights), self.F)
+            d = rd.sensitivities
+            if d is None and self.rows.held:
+                d = crit.sensitivities(information(self.F, rd.weights), self.F)
+            elif d is None:
+                d = np.full(self.K, -np.inf)
+                d[rd.held] = crit.sensitivities(self.rows.information(rd.weights), self.rows.rows(rd.held))
             top = np.argsort(-d)[:self.pool_size]
             rng = np.random.default_rng(self.seed)
             spread = rng.choice(self.K, size=min(self.K, self.spread_size), replace=False)
@@ -250,8 +265,8 @@ class DesignSpace:
         """Exact design(s) on the candidates (rounding or greedy start + exchange): doe.rounding.ExactDesign."""
         pool = self._pool(name)
         rd = self.relaxed(name)
-        return exact_design(self.F[pool], pool, rd.weights[pool], self.criterion(name), N, poses=poses,
-                            all_starts=all_starts)
+        return exact_design(self.rows.rows(pool), pool, rd.weights[pool], self.criterion(name), N, poses=poses,
+                            all_starts=all_starts, relaxed_optimal=True)
 
     def rho0(self, q, repeats=None, station=None, visible=None):
         """rho0 [mm] of a :class:`~doe.plan.Plan`, or of poses q (m, n_joints) with repeats (m,)
@@ -279,23 +294,24 @@ class DesignSpace:
         trackers = {sid: self.feasibility.trackers[s] for s, sid in enumerate(ids)}
         return Plan(q, repeats, (), stations, trackers, self.visible[indices].copy())
 
-    def plan(self, name, N, poses=None, refine=True, refine_starts=2):
+    def plan(self, name, N, poses=None, refine=True, refine_starts=2, refine_limit=None):
         """Exact plan of criterion ``name``, refined; returns (Plan, unrefined rho0, refined flag).
 
         The exact designs of the first ``refine_starts`` starts are refined (local optima of the
-        refinement depend on where it starts) and the best refined one is kept.
+        refinement depend on where it starts) and the best refined one is kept; with
+        ``refine_limit``, only plans of at most that many distinct poses are.
         """
         with single_threaded_blas():
-            return self._plan(name, N, poses, refine, refine_starts)
+            return self._plan(name, N, poses, refine, refine_starts, refine_limit)
 
-    def _plan(self, name, N, poses, refine, refine_starts):
+    def _plan(self, name, N, poses, refine, refine_starts, refine_limit):
         designs = self.exact(name, N, poses, all_starts=True)
         crit = self.criterion(name)
         best = None
         for ex in designs[:max(1, refine_starts) if refine else 1]:
             q = self.q[ex.indices]
             value, refined = ex.value, False
-            if refine:
+            if refine and (refine_limit is None or ex.indices.size <= refine_limit):
                 kw = {}
                 if self.station is not None:
                     kw = {"station": self.station[ex.indices], "visible": self.visible[ex.indices]}
@@ -315,10 +331,8 @@ class DesignSpace:
         replace = self.K < N
         idx = np.stack([rng.choice(self.K, size=N, replace=replace) for _ in range(n_plans)])
         crit = self.criterion("test-pose")
-        phi = np.empty(n_plans)
-        for start in range(0, n_plans, 10):                       # bounded memory for large N
-            F = self.F[idx[start:start + 10]]                      # (plans, N, rows, n)
-            phi[start:start + 10] = crit.value(np.einsum("pira,pirb->pab", F, F))
+        M = _count_information(self.rows, idx)
+        phi = crit.value(M)
         return float(np.median(self.sigma * np.sqrt(phi)))
 
     def plan_criteria(self, plan):
@@ -331,6 +345,28 @@ class DesignSpace:
                 "A": float(self.criterion("A").value(M)),
                 "E": float(self.criterion("E").value(M)),
                 "condition": condition_number(M)}
+
+
+def _count_information(rows, idx, block=2048, memory=2 ** 26):
+    r"""Information matrices of plans of candidate indices (with repeats): (n_plans, n, n).
+
+    :math:`M_p = \sum_j c_{pj} \tilde F_j^T \tilde F_j` with :math:`c_{pj}` the count of
+    candidate j in plan p, from the rows of the candidates used, ``block`` at a time, for as
+    many plans at once as their counts fit in ``memory`` bytes (bounded for any N and K).
+    """
+    n_plans = idx.shape[0]
+    n = rows.unknowns.size
+    M = np.zeros((n_plans, n, n))
+    group = max(1, min(n_plans, memory // (8 * rows.K)))
+    for p0 in range(0, n_plans, group):
+        counts = np.stack([np.bincount(plan, minlength=rows.K) for plan in idx[p0:p0 + group]])
+        used = np.flatnonzero(counts.any(axis=0))
+        for start in range(0, used.size, block):
+            cols = used[start:start + block]
+            F = rows.rows(cols)                                       # (b, r, n)
+            A = np.matmul(np.swapaxes(F, 1, 2), F).reshape(cols.size, n * n)
+            M[p0:p0 + group] += (counts[:, cols].astype(float) @ A).reshape(-1, n, n)
+    return 0.5 * (M + np.swapaxes(M, 1, 2))
 
 
 def _check_design_inputs(robot, measurements, poses, sigma, criterion):
@@ -364,8 +400,9 @@ def _test_poses(robot, test_poses):
 
 def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, sigma=0.01,
                        candidates=10000, seed=0, known=None, fix=(), criterion="test-pose",
-                       candidates_source=None, feasibility=None):
-    """Validate the inputs and build the :class:`DesignSpace` (see :func:`design`)."""
+                       candidates_source=None, feasibility=None, memory=2 ** 28):
+    """Validate the inputs and build the :class:`DesignSpace` (see :func:`design`; ``memory``:
+    bytes the rows of every candidate may take, see :class:`DesignSpace`)."""
     from .correctable import check_test_poses
     from .feasibility import Feasibility
 
@@ -422,10 +459,21 @@ def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, s
     q, station, visible = feasibility.expand(q)
     if not feasibility.has_trackers:
         station = visible = None
-    F = _rows_scaled(robot, q, unknowns, station=station, visible=visible)
-    check_candidates(robot, unknowns, q, F, source=source, hint=hint)
+    if q.shape[0] * 3 * robot.n_points * unknowns.size * 8 <= memory:
+        F = _rows_scaled(robot, q, unknowns, station=station, visible=visible)
+        check_candidates(robot, unknowns, q, F, source=source, hint=hint)
+    else:
+        # Too many to hold: the rank of a random sample (a superset's is at least as high), then
+        # the space computes the rows block by block.
+        F = None
+        sample = np.sort(np.random.default_rng(seed).choice(q.shape[0], size=20000, replace=False))
+        check_candidates(robot, unknowns, q[sample],
+                         _rows_scaled(robot, q[sample], unknowns,
+                                      station=None if station is None else station[sample],
+                                      visible=None if visible is None else visible[sample]),
+                         source=f"{source} (a random sample of 20000 of them)", hint=hint)
     space = DesignSpace(robot, unknowns, q, tp, sigma, seed=seed, rows=F, feasibility=feasibility,
-                        station=station, visible=visible)
+                        station=station, visible=visible, memory=memory)
     if dropped_message:
         space.messages.append(dropped_message)
     return space
@@ -508,8 +556,13 @@ def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, kno
                                criterion=criterion, candidates_source=candidates_source,
                                feasibility=feasibility)
     timings = {"build": time.perf_counter() - t0}
-    N = int(measurements)
+    return _result(space, int(measurements), poses, criterion, refine, random_plans, seed, t0, timings,
+                   progress=progress)
 
+
+def _result(space, N, poses, criterion, refine, random_plans, seed, t0, timings, chosen=None, progress=None):
+    """The design's stages after the build, for N measurements (``chosen``: the plan already
+    designed for it, as (Plan, unrefined rho0, refined))."""
     t = time.perf_counter()
     _stage(progress, "relaxed design")
     main = space.relaxed(criterion)
@@ -518,11 +571,18 @@ def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, kno
 
     t = time.perf_counter()
     _stage(progress, "exact plan and refinement")
-    plan, unrefined, refined = space.plan(criterion, N, poses, refine=refine)
+    if chosen is not None:
+        plan, unrefined, refined = chosen
+    else:
+        plan, unrefined, refined = space.plan(criterion, N, poses, refine=refine)
     rho0 = space.rho0(plan)
-    if poses is None and criterion == "test-pose" and N <= space.K:
+    if (chosen is None and poses is None and criterion == "test-pose" and N <= space._pool(criterion).size
+            and (N <= space.unknowns.size or rho0 > 1.01 * bound)):
         # M free: the exchange is a local search that may settle on repeats; N distinct
-        # poses is a second start, and the better plan is kept.
+        # poses is a second start, and the better plan is kept. Needless (and costly: the
+        # refinement of N poses) where repeats of the support points are within 1% of the
+        # bound, unless the measurements are few (at most the unknowns), where every
+        # distinct pose adds rank.
         distinct, unrefined_d, refined_d = space.plan(criterion, N, N, refine=refine, refine_starts=1)
         rho0_d = space.rho0(distinct)
         if rho0_d < rho0:
@@ -535,7 +595,10 @@ def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, kno
         d_plan, d_rho0 = plan, rho0
     else:
         space.relaxed("D", method="first-order")
-        d_plan, _, _ = space.plan("D", N, poses, refine=refine, refine_starts=1)
+        # A comparison: its refinement is skipped for plans of many poses (the D optimum spreads
+        # over 100+ kr270 poses at large N, and refining them costs more than the design).
+        d_plan, _, _ = space.plan("D", N, poses, refine=refine, refine_starts=1,
+                                  refine_limit=COMPARISON_REFINE_LIMIT)
         d_rho0 = space.rho0(d_plan)
     rand = space.random_rho0(N, random_plans, seed)
     timings["comparison"] = time.perf_counter() - t
@@ -550,6 +613,17 @@ def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, kno
         unrefined_rho0=unrefined, refined=refined, plan_criteria=space.plan_criteria(plan),
         d_optimal_plan=d_plan, relaxation=main, timings=timings, messages=list(space.messages),
         context=space)
+
+
+def design_at(result, target, poses=None, refine=True, random_plans=100, progress=None):
+    """The result of the same design for the N of :func:`smallest_measurements`'s ``target``,
+    with its plan (bound, comparisons and criteria for that N; the space is reused)."""
+    space = result.context
+    t0 = time.perf_counter() - result.time_s
+    chosen = (target["plan"], target["unrefined_rho0"], target["refined"])
+    with single_threaded_blas():
+        return _result(space, int(target["measurements"]), poses, result.criterion, refine, random_plans,
+                       space.seed, t0, dict(result.timings), chosen=chosen, progress=progress)
 
 
 def tradeoff_poses(N, m_min):
@@ -595,7 +669,8 @@ def smallest_measurements(result, target_rho0, poses=None, refine=True, max_meas
 
     Returns
     -------
-    dict with ``target``, ``measurements`` (N), ``poses``, ``rho0`` [mm], ``plan``
+    dict with ``target``, ``measurements`` (N), ``poses``, ``rho0`` [mm], ``plan``,
+    ``unrefined_rho0`` [mm], ``refined``
 
     ``progress`` (:class:`model.progress.Progress`, optional) is told each N as it starts.
     """
@@ -614,8 +689,8 @@ def smallest_measurements(result, target_rho0, poses=None, refine=True, max_meas
         if n not in cache:
             _stage(progress, f"plan for N = {n}")
             with single_threaded_blas():
-                plan, _, _ = space.plan(result.criterion, n, poses, refine=refine)
-            cache[n] = (plan, space.rho0(plan))
+                plan, unrefined, refined = space.plan(result.criterion, n, poses, refine=refine)
+            cache[n] = (plan, space.rho0(plan), unrefined, refined)
         return cache[n][1]
 
     if rho0_of(N) <= target_rho0:
@@ -636,6 +711,6 @@ def smallest_measurements(result, target_rho0, poses=None, refine=True, max_meas
                 N = mid
             else:
                 failed = mid
-    plan, rho0 = cache[N]
+    plan, rho0, unrefined, refined = cache[N]
     return {"target": float(target_rho0), "measurements": int(N), "poses": plan.poses,
-            "rho0": float(rho0), "plan": plan}
+            "rho0": float(rho0), "plan": plan, "unrefined_rho0": unrefined, "refined": refined}

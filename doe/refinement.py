@@ -33,7 +33,7 @@ import numpy as np
 from .criteria import condition_number
 from .information import measurement_rows
 
-__all__ = ["RefinedPoses", "refine_poses", "plan_value_and_gradient"]
+__all__ = ["RefinedPoses", "refine_poses", "refine_group", "plan_value_and_gradient"]
 
 
 @dataclass
@@ -57,7 +57,7 @@ class RefinedPoses:
 
 
 def plan_value_and_gradient(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, station=None,
-                            visible=None):
+                            visible=None, fixed_information=None):
     r"""Criterion of a plan and its gradient with respect to the joints.
 
     .. math::
@@ -77,6 +77,8 @@ def plan_value_and_gradient(robot, unknowns, q, repeats, criterion, scale, *, st
         Central-difference step of the measurement rows [deg or mm].
     station, visible : arrays (m,) and (m, n_points), optional
         Station index and measured points of each pose (:func:`doe.information.measurement_rows`).
+    fixed_information : array, shape (n_x, n_x), optional
+        Information of the plan's other poses, held fixed (scaled coordinates), added to M.
 
     Returns
     -------
@@ -100,6 +102,8 @@ def plan_value_and_gradient(robot, unknowns, q, repeats, criterion, scale, *, st
     rows = measurement_rows(robot, np.concatenate([q, qp, qm]), unknowns, **kw)
     F = rows[:m] * scale
     M = np.einsum("i,ira,irb->ab", r, F, F)
+    if fixed_information is not None:
+        M = M + fixed_information
     v = float(criterion.value(M))
     if not np.isfinite(v):
         return v, np.zeros((m, nj))
@@ -115,10 +119,67 @@ def _log_value(criterion, value):
     return value / criterion.p if criterion.name == "D" else np.log(value)
 
 
-def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, max_iterations=150,
-                 ftol=1e-10, box_margin=1e-6, variable_scale=None, max_condition=1e5, feasibility=None,
-                 station=None, visible=None):
+def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, group_size=24, **options):
     """Refine the poses of an exact design under joint-limit and work-cell constraints.
+
+    Up to ``group_size`` poses are refined together (one optimisation over all their
+    joints); more are refined in groups of at most that many, in turn, the other poses'
+    information held fixed (block coordinate descent, one sweep: the optimiser's cost
+    grows with the cube of its variables, the sweep's linearly with m). The other
+    parameters are those of :func:`refine_group`.
+
+    Returns
+    -------
+    RefinedPoses
+    """
+    q = robot.check_joints(q).copy()
+    r = np.asarray(repeats, dtype=float)
+    m = q.shape[0]
+    if m <= group_size:
+        return refine_group(robot, unknowns, q, r, criterion, scale, **options)
+    station, visible = options.pop("station", None), options.pop("visible", None)
+    feasibility = options.get("feasibility")
+    tracked = feasibility is not None and feasibility.has_trackers
+    if tracked:
+        station = np.zeros(m, dtype=int) if station is None else np.asarray(station, dtype=int)
+        visible = feasibility.visible(q, station) if visible is None else np.asarray(visible, dtype=bool)
+
+    def rows_of(g, qq):
+        kw = {"station": station[g], "visible": visible[g]} if tracked else {}
+        return measurement_rows(robot, qq, unknowns, **kw) * scale, kw
+
+    F, _ = rows_of(np.arange(m), q)
+    A = np.einsum("ira,irb->iab", F, F) * r[:, None, None]
+    total = A.sum(axis=0)
+    start_value = float(criterion.value(total))
+    n_groups = -(-m // group_size)
+    groups = np.array_split(np.arange(m), n_groups)
+    accepted, iterations, messages = False, 0, []
+    for g in groups:
+        fixed = total - A[g].sum(axis=0)
+        _, kw = rows_of(g, q[g])
+        rp = refine_group(robot, unknowns, q[g], r[g], criterion, scale, fixed_information=fixed, **kw,
+                          **options)
+        iterations += rp.iterations
+        if rp.accepted:
+            q[g] = rp.q
+            Fg, _ = rows_of(g, rp.q)
+            A[g] = np.einsum("ira,irb->iab", Fg, Fg) * r[g][:, None, None]
+            total = fixed + A[g].sum(axis=0)
+            accepted = True
+        messages.append(rp.message)
+    value = float(criterion.value(total))
+    if accepted and value < start_value:
+        return RefinedPoses(q, value, start_value, True, iterations,
+                            f"{n_groups} groups of poses: " + "; ".join(messages))
+    return RefinedPoses(robot.check_joints(q), start_value, start_value, False, iterations,
+                        "no feasible improvement in any group")
+
+
+def refine_group(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, max_iterations=150,
+                 ftol=1e-10, box_margin=1e-6, variable_scale=None, max_condition=1e5, feasibility=None,
+                 station=None, visible=None, fixed_information=None):
+    """Refine the poses together under joint-limit and work-cell constraints.
 
     Parameters
     ----------
@@ -156,6 +217,8 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         Tracker placement of each pose (index into ``feasibility.trackers``).
     visible : bool array (m, n_points), optional
         The points each pose shows its tracker; kept unchanged.
+    fixed_information : array, shape (n_x, n_x), optional
+        Information of the plan's other poses, held fixed (scaled coordinates).
 
     Returns
     -------
@@ -181,8 +244,10 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
     def rows(qq):
         return measurement_rows(robot, qq, unknowns, **rows_kw) * scale
 
+    fixed = 0.0 if fixed_information is None else fixed_information
+
     def information_of(F):
-        return np.einsum("i,ira,irb->ab", r, F, F)
+        return np.einsum("i,ira,irb->ab", r, F, F) + fixed
 
     def value_of(qq):
         return float(criterion.value(information_of(rows(qq))))
@@ -212,7 +277,8 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
 
     def objective(x):
         qq = (x * vs).reshape(m, nj)
-        v, grad = plan_value_and_gradient(robot, unknowns, qq, r, criterion, scale, step=step, **rows_kw)
+        v, grad = plan_value_and_gradient(robot, unknowns, qq, r, criterion, scale, step=step, **rows_kw,
+                                          fixed_information=fixed_information)
         if not np.isfinite(v):
             return 1e3, np.zeros_like(x)
         f = _log_value(criterion, v)

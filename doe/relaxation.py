@@ -37,7 +37,7 @@ from .criteria import DCriterion, ECriterion, LCriterion, information
 from .first_order import SingularDesignError, multiplicative_design
 
 __all__ = ["RelaxationProblem", "RelaxedDesign", "build_relaxation", "solve_relaxation",
-           "column_scale", "SOLVER_ATTEMPTS"]
+           "solve_relaxation_streamed", "column_scale", "SOLVER_ATTEMPTS"]
 
 #: Conic solver attempts in order: (cvxpy solver name, options).
 SOLVER_ATTEMPTS = (
@@ -235,6 +235,12 @@ class RelaxedDesign:
     messages: list
     time_s: float
     timings: dict = field(default_factory=dict)
+    #: :math:`d_i` of every candidate at the weights (when the solver computed them all)
+    sensitivities: np.ndarray = None
+    #: passes over every candidate (streamed column generation; 0 when the rows are held)
+    passes: int = 0
+    #: candidates the weights were solved over (None: all; a held subset in column generation)
+    held: np.ndarray = None
 
     @property
     def support(self):
@@ -464,3 +470,104 @@ def _solve(F, criterion, method, target_efficiency, working_size, add_per_round,
         status = "optimal"
     return RelaxedDesign(best_w, best_value, best_eff, criterion.name, status, best_solver, rounds,
                          last_working, messages, time.perf_counter() - t_start, timings)
+
+
+def solve_relaxation_streamed(rows, criterion, *, method="conic", target_efficiency=0.999, held=20000,
+                              add_per_pass=4000, max_passes=6, seed=0, inner_target=0.9998):
+    r"""Certified relaxed design over candidates whose rows are computed block by block.
+
+    Column generation: the design is solved (:func:`solve_relaxation`: first-order
+    stage, conic solve on a working set, certificate) on a held subset of the
+    candidates, a random sample of ``held`` at first; one pass over *every*
+    candidate (:meth:`doe.candidate_rows.CandidateRows.sensitivities`) then gives
+    :math:`d_i(M)` and the certificate
+
+    .. math:: \mathrm{eff} \ge \Phi_{\mathrm{ref}}(M) / \max_{i \le K} d_i(M)
+
+    (the equivalence theorem over all K); the ``add_per_pass`` largest violators
+    :math:`d_i > \Phi_{\mathrm{ref}}` join the held subset and it is solved
+    again, until the certificate reaches ``target_efficiency`` (or ``max_passes``).
+    Memory: the rows of the held subset and of one block.
+
+    Parameters
+    ----------
+    rows : doe.candidate_rows.CandidateRows
+    criterion : doe.criteria.Criterion
+    method : {"conic", "first-order"}
+        Of the solves on the held subset.
+    target_efficiency : float
+        Certificate over every candidate at which it stops.
+    held : int
+        Candidates of the first held subset (random, ``seed``).
+    add_per_pass : int
+        Violators added after each pass at most.
+    max_passes : int
+    inner_target : float
+        Certificate on the held subset its solves aim at (above the target, so that the
+        solver's accuracy on the subset is not what limits the certificate over all).
+
+    Returns
+    -------
+    RelaxedDesign
+        Weights over all K, the certificate over all K, ``sensitivities`` over all K,
+        ``working_set`` the last held subset's working set (indices into all K).
+    """
+    with single_threaded_blas():
+        return _solve_streamed(rows, criterion, method, target_efficiency, held, add_per_pass, max_passes,
+                               seed, inner_target)
+
+
+def _solve_streamed(rows, criterion, method, target_efficiency, held, add_per_pass, max_passes, seed,
+                    inner_target):
+    t_start = time.perf_counter()
+    K = rows.K
+    timings = {"first_order": 0.0, "conic": 0.0, "certificate": 0.0, "passes": 0.0}
+    messages = []
+    rng = np.random.default_rng(seed)
+    idx = np.sort(rng.choice(K, size=min(K, held), replace=False))
+    F_idx = rows.rows(idx)
+    best = None
+    rounds = 0
+    passes = 0
+    for passes in range(1, max_passes + 1):
+        rd = solve_relaxation(F_idx, criterion, method=method, target_efficiency=inner_target)
+        rounds += rd.rounds
+        for key in ("first_order", "conic", "certificate"):
+            timings[key] += rd.timings.get(key, 0.0)
+        messages += [m for m in rd.messages if m not in messages]
+        M = information(F_idx, rd.weights)
+        t0 = time.perf_counter()
+        blockwise = criterion.blockwise(M, F_idx)
+        d = rows.sensitivities(blockwise, M)
+        timings["passes"] += time.perf_counter() - t0
+        ref = float(blockwise.reference(M))
+        dmax = float(np.max(d))
+        eff = min(1.0, ref / dmax) if np.isfinite(ref) and dmax > 0 else 0.0
+        messages.append(f"pass {passes}: {idx.size} held, certified efficiency {eff:.6f} over all {K}")
+        w = np.zeros(K)
+        w[idx] = rd.weights
+        if best is None or eff > best[2]:
+            best = (w, rd, eff, d, idx[rd.working_set], idx)
+        if eff >= target_efficiency or idx.size == K:
+            break
+        outside = np.ones(K, dtype=bool)
+        outside[idx] = False
+        if not np.any(d[outside] > ref):
+            messages.append(f"pass {passes}: certified efficiency {eff:.6f} over all {K} candidates with no "
+                            "violator outside the held subset")
+            break
+        # The largest sensitivities outside, violators first and the nearest to violating after
+        # them (they become violators once the design moves).
+        outside = np.flatnonzero(outside)
+        top = outside[np.argpartition(-d[outside], min(add_per_pass, outside.size) - 1)[:add_per_pass]]
+        add = top[np.argsort(-d[top])]
+        order = np.argsort(np.concatenate([idx, add]), kind="stable")
+        idx = np.concatenate([idx, add])[order]
+        F_idx = np.concatenate([F_idx, rows.rows(add)])[order]
+    w, rd, eff, d, working, held = best
+    status = rd.status
+    if status == "optimal" and eff < target_efficiency:
+        status = "inaccurate"
+    return RelaxedDesign(w, float(rd.value), eff, criterion.name, status, rd.solver, rounds, working,
+                         messages, time.perf_counter() - t_start, timings, sensitivities=d, passes=passes,
+                         held=held)

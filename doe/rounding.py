@@ -138,7 +138,8 @@ def _best_confirmed(criterion, trials, values, limit, tie_rtol, chunk=8):
     return None
 
 
-def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=500, rtol=1e-10, tie_rtol=1e-6):
+def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=500, rtol=1e-10, tie_rtol=1e-6,
+             good_enough=None):
     r"""Exchange step on a pool of candidates.
 
     Each move takes the best of all trial moves: :math:`a_i` measurements of design point i go
@@ -170,6 +171,9 @@ def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=50
     tie_rtol : float
         Relative distance of the low-rank values within which trial moves are compared by
         their full values.
+    good_enough : float, optional
+        Stop once the value is at most this (no move can gain much more: e.g. within 1e-3
+        of the relaxed optimum, below which no exact design goes).
 
     Returns
     -------
@@ -183,7 +187,7 @@ def exchange(A, criterion, counts, *, rows=None, fixed_poses=False, max_moves=50
     M = np.einsum("j,jab->ab", counts.astype(float), A)
     value = float(criterion.value(M))
     moves = 0
-    while moves < max_moves:
+    while moves < max_moves and not (good_enough is not None and value <= good_enough):
         design = np.flatnonzero(counts > 0)
         a = counts[design].astype(float) if fixed_poses else np.ones(design.size)
         vals = np.array(criterion.exchanged_values(M, F[design], a, F, A_out=A[design], A_in=A), dtype=float)
@@ -279,7 +283,8 @@ def greedy_design(A, criterion, repeats, *, rows=None, distinct=True, regulariza
     return counts
 
 
-def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_moves=500, all_starts=False):
+def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_moves=500, all_starts=False,
+                 tolerance=1e-3, greedy_steps=500, relaxed_optimal=False):
     """Exact design of N measurements on a pool of candidates, from relaxed weights.
 
     Two starts, each improved by :func:`exchange`, the better kept: the
@@ -287,6 +292,14 @@ def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_mo
     poses), and a greedy forward selection (which matters when N is close to
     the number of poses the unknowns need, where rounding a spread relaxed
     design leaves M nearly singular).
+
+    With ``relaxed_optimal`` (the weights are the certified relaxed optimum), no exact
+    design of N measurements on the candidates is better than the relaxed design with N
+    times its information (up to its certificate), so the exchange stops
+    once a design is within ``tolerance`` of it (relative efficiency), and the greedy
+    start is not made when the rounded one is (large N: efficient rounding loses
+    O(support / N)). The greedy start adds at most ``greedy_steps`` groups of measurements
+    (N / greedy_steps at a time for larger N, free m).
 
     Parameters
     ----------
@@ -305,6 +318,12 @@ def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_mo
         Exchange moves per start at most.
     all_starts : bool
         Return the distinct designs of every start, best first, instead of the best.
+    tolerance : float
+        Relative efficiency against the relaxed design at which a design is good enough.
+    greedy_steps : int
+        Most steps of the greedy start.
+    relaxed_optimal : bool
+        Whether ``weights_pool`` is the certified relaxed optimum (then ``tolerance`` applies).
 
     Returns
     -------
@@ -315,11 +334,36 @@ def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_mo
     w = np.asarray(weights_pool, dtype=float)
     w = w / w.sum()
     P = w.size
-    starts = []
+    if poses is None and N >= np.count_nonzero(w):
+        # Solver noise (weights 1e-7 of a converged conic or first-order design) would get a
+        # measurement each from the rounding: weights worth less than half a measurement and
+        # below 1e-3 of the largest leave the support first.
+        w = np.where((w * N < 0.5) & (w < 1e-3 * w.max()), 0.0, w)
+        w = w / w.sum()
+    relaxed = float(criterion.value(N * np.einsum("j,jab->ab", w, A)))
+    designs = []
+
+    def improve(counts):
+        counts, value, moves = exchange(A, criterion, counts, rows=F_pool, fixed_poses=poses is not None,
+                                        max_moves=max_moves, good_enough=good_enough)
+        keep = np.flatnonzero(counts > 0)
+        keep = keep[np.argsort(-counts[keep], kind="stable")]
+        ex = ExactDesign(np.asarray(pool)[keep], counts[keep], float(value), moves)
+        if not any(set(zip(d.indices, d.repeats)) == set(zip(ex.indices, ex.repeats)) for d in designs):
+            designs.append(ex)
+        return ex
+
+    good_enough = None
+    if relaxed_optimal and np.isfinite(relaxed):
+        good_enough = criterion.tolerated_value(relaxed, tolerance)
     if poses is None:
-        starts.append(efficient_rounding(w, N))
-        starts.append(greedy_design(A, criterion, [1] * N, rows=F_pool, distinct=False))
+        first = improve(efficient_rounding(w, N))
+        if good_enough is None or first.value > good_enough:
+            k, extra = divmod(N, greedy_steps) if N > greedy_steps else (1, 0)
+            groups = [k + 1] * extra + [k] * (min(N, greedy_steps) - extra)
+            improve(greedy_design(A, criterion, groups, rows=F_pool, distinct=False))
     else:
+        starts = []
         pattern = repeat_pattern(N, poses)
         order = np.argsort(-w, kind="stable")
         heaviest = order[:poses][w[order[:poses]] > 0]
@@ -332,16 +376,8 @@ def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_mo
                 j = _best_addition(criterion, M, F_pool, A, r, counts > 0)
                 counts[j] = r
                 M = M + r * A[j]
-        starts.append(counts)
-        starts.append(greedy_design(A, criterion, pattern, rows=F_pool, distinct=True))
-    designs = []
-    for counts in starts:
-        counts, value, moves = exchange(A, criterion, counts, rows=F_pool, fixed_poses=poses is not None,
-                                        max_moves=max_moves)
-        keep = np.flatnonzero(counts > 0)
-        keep = keep[np.argsort(-counts[keep], kind="stable")]
-        ex = ExactDesign(np.asarray(pool)[keep], counts[keep], float(value), moves)
-        if not any(set(zip(d.indices, d.repeats)) == set(zip(ex.indices, ex.repeats)) for d in designs):
-            designs.append(ex)
+        first = improve(counts)
+        if good_enough is None or first.value > good_enough:
+            improve(greedy_design(A, criterion, pattern, rows=F_pool, distinct=True))
     designs.sort(key=lambda d: d.value)
     return designs if all_starts else designs[0]

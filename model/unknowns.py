@@ -142,6 +142,7 @@ def measurement_jacobian(robot, q, unknowns, *, deviations=None, tool_points=Non
     q = robot.check_joints(q)
     K = q.shape[0]
     u = robot.tool_points if tool_points is None else np.asarray(tool_points, float)
+    one_station_at_base = station_poses is None                 # R_s = I: no rotation to apply
     if station_poses is None:
         station_poses = [(np.eye(3), np.zeros(3))]
     if station_of_config is None:
@@ -155,7 +156,12 @@ def measurement_jacobian(robot, q, unknowns, *, deviations=None, tool_points=Non
     if unknowns.n_parameters:
         J = robot.parameter_jacobian(q, deviations, points=u)
         cols = [robot.parameter_index(n) for n in unknowns.parameter_names]
-        H[..., unknowns.parameter_slice] = np.einsum("kab,knbp->knap", Rs, J[..., cols])
+        if cols == list(range(cols[0], cols[0] + len(cols))):
+            cols = slice(cols[0], cols[0] + len(cols))                   # a view, not a copy
+        if one_station_at_base:
+            H[..., unknowns.parameter_slice] = J[..., cols]
+        else:
+            H[..., unknowns.parameter_slice] = np.einsum("kab,knbp->knap", Rs, J[..., cols])
     if unknowns.station_ids:
         p_base = o_F[:, None, :] + np.einsum("kab,nb->kna", R_F, u)       # (K, n, 3)
         Rp = np.einsum("kab,knb->kna", Rs, p_base)                           # R_s p
@@ -166,7 +172,7 @@ def measurement_jacobian(robot, q, unknowns, *, deviations=None, tool_points=Non
             mask = station_of_config == s
             H[mask, :, :, unknowns.station_slice(sid)] = block[mask]
     if unknowns.point_indices:
-        RsRF = Rs @ R_F
+        RsRF = R_F if one_station_at_base else Rs @ R_F
         for j in unknowns.point_indices:
             H[:, j - 1, :, unknowns.point_slice(j)] = RsRF
     return H
