@@ -30,6 +30,12 @@ def get_argument_parser():
     p.add_argument("--accept-implausible", action="store_true",
                    help="keep a fit that fails the plausibility checks (units, convergence, deviations beyond "
                         "the robot file's plausible limits): a warning and plausible: false in result.json")
+    p.add_argument("--outliers", default="exclude", choices=["exclude", "detect", "off"],
+                   help="gross errors: exclude them and refit (default), detect (list, keep) or off")
+    p.add_argument("--outlier-alpha", type=float, default=0.01, metavar="A",
+                   help="probability that a clean data set has any flag (default 0.01)")
+    p.add_argument("--exclude", default="", metavar="CONFIG[:POINT],...",
+                   help="leave out these configs (or one point of a config)")
     return p
 
 

@@ -14,13 +14,17 @@ r"""``identify()``: robot parameters, tracker stations and tool points from meas
 4. the full fit, joint Gauss-Newton/Levenberg-Marquardt or the paper's
    two-step alternation (:mod:`identify.least_squares`);
 5. uncertainty (:mod:`identify.uncertainty`) and residuals
-   (:mod:`identify.residuals`, unless ``residual_analysis=False``), optionally a parametric bootstrap
-   (:mod:`identify.sampling`).
+   (:mod:`identify.residuals`, unless ``residual_analysis=False``);
+6. gross errors (:mod:`identify.outliers`): every point and config tested
+   against a fit without it; with ``outliers="exclude"`` steps 1-5 again on
+   the rest, so covariance, intervals and z-scores are those of an ordinary fit;
+7. plausibility of the final fit (:mod:`identify.plausibility`) and
+   optionally a parametric bootstrap (:mod:`identify.sampling`).
 """
 
 import numpy as np
 
-from model.errors import IdentifiabilityError
+from model.errors import IdentifiabilityError, OutlierError
 from model.tool import moved_tcp
 from model.unknowns import Unknowns
 
@@ -31,6 +35,7 @@ from .least_squares import NormalEquations, build_step, solve_joint, solve_step,
 from .measurements import check_measurements
 from .noise import isotropic_equivalent_variance, whitening
 from .options import METHODS, IdentifyOptions
+from .outliers import find_outliers, user_excluded_rows
 from .plausibility import ImplausibleError, assess_fit, data_length_scale, scale_problem, tracker_noise_warning
 from .problem import IdentificationProblem
 from .residuals import analyse_residuals
@@ -63,6 +68,9 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
     Returns
     -------
     IdentificationResult
+        With ``options.outliers`` ``"exclude"`` (the default) the ordinary fit
+        of the points that are not gross errors; ``result.outliers`` lists
+        those found and the user's ``exclude`` rows.
 
     Raises
     ------
@@ -72,6 +80,8 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
         Data on another length scale than the model, a fit that did not
         converge, or deviations beyond the robot file's ``plausible`` limits
         (:mod:`identify.plausibility`), unless ``options.accept_implausible``.
+    OutlierError
+        More than ``max_outlier_fraction`` of the points look like gross errors.
     UserError
         Inconsistent input (unknown parameter, bad bounds, missing QP backend).
     """
@@ -83,6 +93,102 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
     if scale and not options.accept_implausible:
         raise ImplausibleError(f"{measurements.source}: {scale}; nothing was identified "
                                "(--accept-implausible fits these data anyway)")
+    user_rows = user_excluded_rows(measurements, options.exclude)
+    if options.outliers == "off" and not user_rows.any():
+        return _sample(_plausible(_fit(robot, measurements, options, length_scale), options), options, rng)
+    kept = measurements.select(~user_rows) if user_rows.any() else measurements
+    result = _fit(robot, kept, options, length_scale)
+    if result.registration_suspect:   # the fit does not describe the data, for the reason the warning gives
+        result.warnings.append("no outlier search: the fit with --known base does not describe these data "
+                               "(see the base-frame warning); every point would look like a gross error")
+        return _sample(_plausible(result, options), options, rng)
+    # Gross errors are judged against the measurement model without the bounds (bounds are
+    # knowledge about the parameters: one that excludes the truth must not make points look bad).
+    problem, start = result.problem, result.state
+    if user_rows.any() or result.at_bound:
+        problem = IdentificationProblem(robot, measurements, result.unknowns,
+                                        whitening(measurements.xyz, options.tracker_noise))
+    if result.at_bound:
+        start, _, _, _ = solve_joint(problem.with_row_weights(~user_rows), start,
+                                     max_iterations=options.iteration_limit, tolerance=options.tolerance)
+    free = np.ones(result.unknowns.size, dtype=bool)
+    search = find_outliers(problem, start, free, user_rows, options, search=options.outliers != "off")
+    found = search.outlier_rows
+    n_found, n_tested = int(found.sum()), int((~user_rows).sum())
+    messages = []
+    cap = _outlier_cap(measurements, user_rows, options.max_outlier_fraction)
+    if n_found and options.outliers == "exclude":
+        if n_found > cap:
+            raise OutlierError(_too_many(search, measurements, n_found, n_tested, options))
+        result = _fit(robot, measurements.select(~(user_rows | found)), options, length_scale)
+        messages.append(f"{n_found} of {n_tested} measured points excluded as gross errors (outlier test at "
+                        f"alpha {options.outlier_alpha:g}); the fit uses the other {n_tested - n_found}")
+    elif n_found:
+        messages.append(f"{n_found} of {n_tested} measured points look like gross errors (outlier test at "
+                        f"alpha {options.outlier_alpha:g}); kept in the fit (--outliers detect)")
+        if n_found > cap:
+            messages.append(_too_many(search, measurements, n_found, n_tested, options))
+    result.outliers = search.entries(measurements, excluded=options.outliers == "exclude")
+    result.outlier_search = search
+    result.warnings[:0] = messages
+    return _sample(_plausible(result, options), options, rng)
+
+
+def _outlier_cap(measurements, user_rows, fraction):
+    """Most points that may be excluded: ``fraction`` of them, and at least one whole config."""
+    per_config = np.bincount(measurements.config[~user_rows], minlength=measurements.n_configs)
+    return max(fraction * int((~user_rows).sum()), int(per_config.max()))
+
+
+def _too_many(search, measurements, n_found, n_tested, options):
+    m = measurements
+    worst = np.flatnonzero(search.outlier_rows)[np.argsort(-search.residual_mm[search.outlier_rows])][:3]
+    named = ", ".join(f"config {m.config_ids[m.config[k]]} point {m.point[k]} ({search.residual_mm[k]:.3g} mm)"
+                      for k in worst)
+    return (f"{m.source}: {n_found} of {n_tested} points ({100.0 * n_found / n_tested:.1f} %) look like gross "
+            f"errors, more than {100 * options.max_outlier_fraction:g} % (and more than one config): the data "
+            f"or the model is wrong, not a few points (units, robot file, stations, a moving robot?); the worst: "
+            f"{named}; --outliers detect lists them all, --outliers off fits everything")
+
+
+def _plausible(result, options):
+    """The final fit's plausibility: an :class:`ImplausibleError`, or with ``accept_implausible`` a warning."""
+    plausibility = result.plausibility
+    if plausibility is None or plausibility.plausible:
+        return result
+    messages = result.warnings
+    registration = next((f" ({m})" for m in messages if m.startswith("with --known base")), "")
+    if not options.accept_implausible:
+        source = result.problem.measurements.source
+        raise ImplausibleError(f"{source}: not a plausible calibration of {result.robot.name}: "
+                               f"{plausibility.summary()}{registration}; nothing was written "
+                               "(--accept-implausible keeps it, marked plausible: false)", plausibility)
+    messages.insert(0, f"IMPLAUSIBLE calibration kept because of --accept-implausible (plausible: false "
+                       f"in the report): {plausibility.summary(max_problems=10)}")
+    return result
+
+
+def _sample(result, options, rng):
+    """The parametric bootstrap of ``options.sampling`` on the final fit."""
+    if options.sampling:
+        from model.progress import Progress
+
+        from .sampling import parametric_bootstrap
+
+        rng = np.random.default_rng(0) if rng is None else rng
+        result.sampling = parametric_bootstrap(result, int(options.sampling), rng, qp_solver=options.qp_solver,
+                                               tolerance=options.tolerance,
+                                               progress=Progress(int(options.sampling), "sampling",
+                                                                 unit="refits"))
+    return result
+
+
+def _fit(robot, measurements, options, length_scale):
+    """The weighted least-squares fit of all ``measurements`` (steps 1-5 of the module docstring).
+
+    Its plausibility is assessed (``result.plausibility``) but not enforced: :func:`_plausible`
+    does that on the final fit, after the gross errors are out.
+    """
     known = robot.known if options.known is None else options.known
     fix, tracker_noise, qp_solver, tolerance = (options.fix, options.tracker_noise, options.qp_solver,
                                                 options.tolerance)
@@ -151,6 +257,7 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
 
     messages = [f"{name} removed from the model (held at nominal): it {combo}"
                 for name, combo in unknowns.removed]
+    registration_suspect = False
     for name in unknowns.parameter_names:
         if name in at_bound:
             lo, hi = all_bounds[name]
@@ -170,21 +277,15 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
                                         options.registration_ratio)
         if message:
             messages.insert(0, message)
+            registration_suspect = True
 
-    # Plausibility: a mistake in the data fitted "well" by an absurd geometry is an error.
+    # Plausibility: a mistake in the data fitted "well" by an absurd geometry is an error (enforced
+    # on the final fit by _plausible).
     plausibility = assess_fit(robot, deviations, final.tool_points, converged=report.converged,
                               iterations=report.iterations, sigma=unc.sigma, known=known,
                               length_scale=length_scale,
                               half_widths={n: float(unc.half_width[unknowns.index(n)])
                                            for n in unknowns.parameter_names})
-    if not plausibility.plausible:
-        registration = f" ({messages[0]})" if messages and "--known base" in messages[0] else ""
-        if not options.accept_implausible:
-            raise ImplausibleError(f"{measurements.source}: not a plausible calibration of {robot.name}: "
-                                   f"{plausibility.summary()}{registration}; nothing was written "
-                                   "(--accept-implausible keeps it, marked plausible: false)", plausibility)
-        messages.insert(0, f"IMPLAUSIBLE calibration kept because of --accept-implausible (plausible: false "
-                           f"in the report): {plausibility.summary(max_problems=10)}")
     noise = tracker_noise_warning(unc.sigma, unc.chi2_dof, tracker_noise, options.noise_warning_ratio)
     if noise:
         messages.append(noise)
@@ -201,17 +302,8 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
         condition=unc.condition, correlated=correlated, warnings=messages, t95=unc.t95,
         known=tuple(known), fix=fix, bounds=all_bounds, tracker_noise=tracker_noise,
         state=final, problem=problem, options=options, plausibility=plausibility,
+        registration_suspect=registration_suspect,
     )
-    if options.sampling:
-        from model.progress import Progress
-
-        from .sampling import parametric_bootstrap
-
-        rng = np.random.default_rng(0) if rng is None else rng
-        result.sampling = parametric_bootstrap(result, int(options.sampling), rng, qp_solver=qp_solver,
-                                               tolerance=tolerance,
-                                               progress=Progress(int(options.sampling), "sampling",
-                                                                 unit="refits"))
     return result
 
 

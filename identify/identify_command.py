@@ -39,6 +39,7 @@ def identify_options(args, robot):
     from .least_squares import check_qp_solver
     from .noise import parse_tracker_noise
     from .options import IdentifyOptions
+    from .outliers import parse_exclusions
 
     fix = parse_names(args.fix)
     for name in fix:
@@ -56,6 +57,9 @@ def identify_options(args, robot):
         tracker_noise=parse_tracker_noise(args.tracker_noise) if args.tracker_noise else None,
         sampling=args.sampling,
         accept_implausible=args.accept_implausible,
+        outliers=args.outliers,
+        outlier_alpha=args.outlier_alpha,
+        exclude=parse_exclusions(args.exclude),
     )
 
 

@@ -72,6 +72,13 @@ class Measurements:
     def n_rows(self):
         return self.xyz.shape[0]
 
+    def select(self, rows):
+        """The measurements of some rows (bool mask or indices); configs and stations keep their ids and order."""
+        rows = np.asarray(rows)
+        rows = np.flatnonzero(rows) if rows.dtype == bool else rows.astype(int)
+        return Measurements(self.config_ids, self.q, self.station_ids, self.config[rows], self.point[rows],
+                            self.station[rows], self.xyz[rows], self.source, self.has_station_column)
+
 
 def measurements_to_csv(measurements, comment=None):
     """SPEC CSV text of ``measurements`` (station column when there are several stations)."""

@@ -77,6 +77,16 @@ class IdentifyOptions:
         Warn (pointing to ``python -m identify compare``) when sigma exceeds
         this many times a typical tracker's 0.01 mm, or chi2/dof its square
         under ``tracker_noise``.
+    outliers : ``"exclude"``, ``"detect"`` or ``"off"``
+        Gross errors found (:mod:`identify.outliers`) and removed before the
+        final fit, only listed, or not looked for.
+    outlier_alpha : float
+        Probability that a clean data set has any point or config flagged.
+    exclude : tuple of (config id, point or None)
+        Rows left out by the user (``--exclude C1,C7:2``; a string is parsed).
+    max_outlier_fraction : float
+        More outliers than this fraction of the points (and than the points of one
+        config): :class:`~model.errors.OutlierError`.
     """
 
     known: tuple | None = None
@@ -97,11 +107,16 @@ class IdentifyOptions:
     residual_analysis: bool = True
     accept_implausible: bool = False
     noise_warning_ratio: float = 8.0
+    outliers: str = "exclude"
+    outlier_alpha: float = 0.01
+    exclude: tuple = ()
+    max_outlier_fraction: float = 0.05
 
     def __post_init__(self):
         from model.unknowns import parse_known
 
         from .noise import check_tracker_noise
+        from .outliers import OUTLIER_MODES, parse_exclusions
 
         def put(name, value):
             object.__setattr__(self, name, value)
@@ -117,6 +132,13 @@ class IdentifyOptions:
             raise UserError(f"--method {self.method!r}: expected one of {', '.join(METHODS)}")
         if self.tracker_noise is not None:
             put("tracker_noise", check_tracker_noise(self.tracker_noise))
+        if self.outliers not in OUTLIER_MODES:
+            raise UserError(f"--outliers {self.outliers!r}: expected one of {', '.join(OUTLIER_MODES)}")
+        if not 0.0 < self.outlier_alpha < 1.0:
+            raise UserError(f"--outlier-alpha {self.outlier_alpha!r}: expected a probability in (0, 1), "
+                            "e.g. 0.01")
+        put("exclude", parse_exclusions(self.exclude) if isinstance(self.exclude, str)
+            else tuple((str(c), None if p is None else int(p)) for c, p in self.exclude))
         if int(self.sampling) != self.sampling or self.sampling < 0:
             raise UserError(f"--sampling {self.sampling}: expected a number of samples >= 0")
 
@@ -142,4 +164,5 @@ class IdentifyOptions:
         for key in ("known", "fix", "tracker_noise"):
             if out[key] is not None:
                 out[key] = list(out[key])
+        out["exclude"] = [c if p is None else f"{c}:{p}" for c, p in self.exclude]
         return out

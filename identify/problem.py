@@ -107,6 +107,14 @@ class IdentificationProblem:
         other.y = np.asarray(y, dtype=float)
         return other
 
+    def with_row_weights(self, weight):
+        """The same problem with row r's whitening multiplied by ``weight[r]`` (0 leaves a row out)."""
+        other = object.__new__(IdentificationProblem)
+        other.__dict__.update(self.__dict__)
+        L = self.whitening if self.whitening is not None else np.broadcast_to(np.eye(3), (self.n_rows, 3, 3))
+        other.whitening = np.asarray(weight, dtype=float)[:, None, None] * L
+        return other
+
     def points_in_base(self, estimate):
         """:math:`p_F + R_F u_j` of every row: array, shape (n_rows, 3), [mm]."""
         p = self.robot.positions(self.q, estimate.deviations, points=estimate.tool_points)

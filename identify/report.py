@@ -17,7 +17,7 @@ from model.kinematics import DEG
 from model.robot_file import robot_to_dict
 from model.rotations import vector_from_rotation
 
-__all__ = ["result_document", "format_tables"]
+__all__ = ["result_document", "format_tables", "format_outliers"]
 
 
 def _floats(a):
@@ -124,6 +124,7 @@ def result_document(result, robot=None, *, validation=None, source=None, extra=N
                                        "transverse_um_per_m": result.tracker_noise[2]}}),
         "condition": float(result.condition) if np.isfinite(result.condition) else None,
         "warnings": list(result.warnings),
+        "outliers": [dict(entry) for entry in result.outliers],
     }
     if result.plausibility is not None:
         document["plausibility"] = result.plausibility.as_dict()
@@ -218,6 +219,7 @@ def format_tables(result, robot=None, *, validation=None):
             row += f" {getattr(validation.overall, attr):11.4f}"
         lines.append(row)
 
+    lines.extend(format_outliers(result))
     lines.append("")
     steps = ""
     if result.method == "two-step":
@@ -226,3 +228,20 @@ def format_tables(result, robot=None, *, validation=None):
                  f"{result.method} method, {result.iterations} iterations{steps}, "
                  f"{'converged' if result.converged else 'NOT converged'}")
     return "\n".join(lines) + "\n"
+
+
+def format_outliers(result):
+    """Lines of the outlier table (none when nothing was flagged or excluded)."""
+    if not result.outliers:
+        return []
+    search = result.outlier_search
+    alpha = f", alpha {search.alpha:g}" if search is not None else ""
+    lines = ["", f"Outliers (studentised residual, leverage included{alpha}): residual of the fit without them"]
+    lines.append(f"{'config':<12} {'point':>5} {'station':<8} {'residual mm':>11} {'statistic':>10} "
+                 f"{'threshold':>9}  action")
+    for o in result.outliers:
+        why = {"point": "", "config": " (whole config)", "user": " (--exclude)"}.get(o.get("level"), "")
+        action = ("excluded" if o["excluded"] else "kept") + why
+        lines.append(f"{o['config']:<12} {o['point']:>5} {o['station']:<8} {o['residual_mm']:11.4f} "
+                     f"{o['statistic']:10.1f} {o.get('threshold', float('nan')):9.1f}  {action}")
+    return lines

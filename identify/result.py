@@ -67,6 +67,11 @@ class IdentificationResult:
     plausibility : Plausibility or None
         The plausibility checks (:mod:`identify.plausibility`); ``plausible``
         is False only when the options accepted an implausible fit.
+    outliers : list of dict
+        SPEC's ``outliers`` entries (:meth:`identify.outliers.OutlierSearch.entries`).
+    outlier_search : OutlierSearch or None
+    registration_suspect : bool
+        With the base known, the data do not look registered to the base frame (a warning says so).
     """
 
     robot: object
@@ -103,6 +108,9 @@ class IdentificationResult:
     problem: object = field(default=None, repr=False)
     options: object = None
     plausibility: object = None
+    outliers: list = field(default_factory=list)
+    outlier_search: object = field(default=None, repr=False)
+    registration_suspect: bool = False
 
     @property
     def names(self):

@@ -13,6 +13,7 @@ __all__ = [
     "DataFileError",
     "IdentifiabilityError",
     "SolverError",
+    "OutlierError",
 ]
 
 
@@ -79,3 +80,7 @@ class IdentifiabilityError(UserError):
 
 class SolverError(RobocalError):
     """A numerical backend failed and no fallback succeeded."""
+
+
+class OutlierError(UserError):
+    """Too many measured points look like gross errors: the data or the model is wrong (exit 2)."""

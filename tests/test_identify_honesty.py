@@ -98,7 +98,8 @@ def test_tracker_noise_weights_are_honest_and_pay_off(kr270):
         rng = np.random.default_rng(seed)
         m, truth = simulate_measurements(kr270, rng, n_configs=30, deviation_std=(0.5, 0.03),
                                          tracker_noise=noise)
-        E_iso.append(truth.x_error(identify(kr270, m))[:n_par])
+        # isotropic weights on radial-dominated noise: a wrong weight model on purpose, so no outlier test
+        E_iso.append(truth.x_error(identify(kr270, m, outliers="off"))[:n_par])
     ratio = np.mean(np.array(E_iso) ** 2, axis=0) / np.mean(E_weighted[:40, :n_par] ** 2, axis=0)
     print(f"mean squared error, isotropic / weighted: median {np.median(ratio):.2f}")
     assert np.median(ratio) > 1.5

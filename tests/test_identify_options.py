@@ -19,9 +19,12 @@ def kr270():
 def test_options_and_keyword_overrides_give_the_same_fit(kr270):
     """A fit from an options object equals the fit from the same keywords (a dropped field would differ)."""
     m, _ = simulate_measurements(kr270, np.random.default_rng(5), n_configs=20, n_stations=2)
-    options = IdentifyOptions(fix=("px1",), bounds={"px2": (-0.2, 0.2)}, tracker_noise=(0.05, 0.02, 1.0))
+    # px1 held at nominal: a wrong model, so no outlier search
+    options = IdentifyOptions(fix=("px1",), bounds={"px2": (-0.2, 0.2)}, tracker_noise=(0.05, 0.02, 1.0),
+                              outliers="off")
     by_object = identify(kr270, m, options)
-    by_keywords = identify(kr270, m, fix="px1", bounds={"px2": (-0.2, 0.2)}, tracker_noise=(0.05, 0.02, 1.0))
+    by_keywords = identify(kr270, m, fix="px1", bounds={"px2": (-0.2, 0.2)}, tracker_noise=(0.05, 0.02, 1.0),
+                           outliers="off")
     assert np.array_equal(by_object.estimate, by_keywords.estimate)
     assert by_object.options == by_keywords.options == options
     assert "px1" not in by_object.names and by_object.tracker_noise == (0.05, 0.02, 1.0)

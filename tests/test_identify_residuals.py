@@ -50,7 +50,7 @@ def test_per_configuration_and_per_point_summaries(kr270):
 def test_before_is_the_nominal_robot_with_best_fit_stations_and_tool(kr270):
     m, _ = simulate_measurements(kr270, np.random.default_rng(42), n_configs=20, n_stations=2)
     result = identify(kr270, m)
-    nominal = identify(kr270, m, fix=kr270.parameter_names)
+    nominal = identify(kr270, m, fix=kr270.parameter_names, outliers="off")  # the nominal model misfits
     np.testing.assert_allclose(result.residuals["before"].residuals, nominal.residuals["after"].residuals,
                                atol=1e-8)
     before, after = result.residuals["before"].overall, result.residuals["after"].overall

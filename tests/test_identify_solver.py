@@ -81,7 +81,7 @@ def test_true_deviation_outside_its_bound_ends_on_the_bound(outside_bound_data, 
     k = result.index("px2")
     assert result.std[k] == 0.0 and np.all(result.covariance[k] == 0.0)
     # KKT: the bounded optimum is the fit with px2 held at its bound.
-    held = identify(kr270.with_deviations({"px2": 0.3}), m, fix=("px2",))
+    held = identify(kr270.with_deviations({"px2": 0.3}), m, fix=("px2",), outliers="off")  # a wrong model on purpose
     others = [n for n in result.names if n != "px2"]
     a = np.array([result.estimate[result.index(n)] for n in others])
     b = np.array([held.estimate[held.index(n)] for n in others])
