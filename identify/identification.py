@@ -112,13 +112,18 @@ def identify(robot, measurements, options=None, *, rng=None, **overrides):
         start, _, _, _ = solve_joint(problem.with_row_weights(~user_rows), start,
                                      max_iterations=options.iteration_limit, tolerance=options.tolerance)
     free = np.ones(result.unknowns.size, dtype=bool)
-    search = find_outliers(problem, start, free, user_rows, options, search=options.outliers != "off")
+    try:
+        search = find_outliers(problem, start, free, user_rows, options, search=options.outliers != "off")
+    except IdentifiabilityError:
+        _plausible(result, options)   # an implausible fit names the likelier cause (swapped columns, units)
+        raise
     found = search.outlier_rows
     n_found, n_tested = int(found.sum()), int((~user_rows).sum())
     messages = []
     cap = _outlier_cap(measurements, user_rows, options.max_outlier_fraction)
     if n_found and options.outliers == "exclude":
         if n_found > cap:
+            _plausible(result, options)
             raise OutlierError(_too_many(search, measurements, n_found, n_tested, options))
         result = _fit(robot, measurements.select(~(user_rows | found)), options, length_scale)
         messages.append(f"{n_found} of {n_tested} measured points excluded as gross errors (outlier test at "
