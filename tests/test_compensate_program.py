@@ -409,3 +409,23 @@ def test_joint_program_as_cartesian_output_and_position_only(exact, kr270, capsy
         assert identify_main(["compensate", str(targets), "--result", result] + flags) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
+
+
+def test_a_production_tcp_is_not_moved_by_the_measured_points(kr270):
+    from identify.compensate import predicted_tcp_error
+    from model.unknowns import Unknowns
+
+    unknowns = Unknowns.build(kr270)
+    q = _program(kr270, 4, seed=3)
+    # Only tool point 2 uncertain (0.06 mm per axis): the measurement TCP (their centroid) moves by 1/3 of
+    # it along each axis, sqrt(3) * 0.02 mm; a production TCP fixed in F does not move at all.
+    C = np.zeros((unknowns.size, unknowns.size))
+    C[unknowns.point_slice(2), unknowns.point_slice(2)] = np.eye(3) * 0.06 ** 2
+    m = CalibratedModel(kr270, np.zeros(18), kr270.tool_points.copy(), unknowns, C)
+    np.testing.assert_allclose(predicted_tcp_error(m, q), np.sqrt(3) * 0.02, rtol=1e-6)
+    np.testing.assert_array_equal(predicted_tcp_error(m, q, tcp=[250.0, 30.0, -40.0]), 0.0)
+    # Only px1 (a pure translation along base x after joint 1): any TCP moves by its std.
+    C = np.zeros((unknowns.size, unknowns.size))
+    C[unknowns.index("px1"), unknowns.index("px1")] = 0.03 ** 2
+    m = CalibratedModel(kr270, np.zeros(18), kr270.tool_points.copy(), unknowns, C)
+    np.testing.assert_allclose(predicted_tcp_error(m, q, tcp=[250.0, 30.0, -40.0]), 0.03, rtol=1e-12)
