@@ -307,7 +307,8 @@ def branch_solutions(robot, tool, goal_R, goal_p, *, hints=None, position_only=F
         not converged): enough for a caller that refuses the whole program then.
     block : int
         Initial number of consecutive goals of a continuity block (doubled while
-        blocks settle whole, else twice the rows that settled).
+        blocks settle whole, else twice the rows that settled; one row at a time,
+        a single solve each, when only two settled: a program of unrelated targets).
 
     Returns
     -------
@@ -362,6 +363,18 @@ def branch_solutions(robot, tool, goal_R, goal_p, *, hints=None, position_only=F
             k += 1
             continue
         rows = np.arange(k, min(k + block, K))
+        if rows.size == 1:
+            # One row: its start (the solution before it) is final, one solve settles it.
+            starts = previous[None, :]
+            store(rows, solve(rows, starts))
+            if not ok[k]:
+                store(rows, rescue(rows, starts))
+                if stop_on_failure and not ok[k]:
+                    break
+            previous = q[k].copy() if ok[k] else previous
+            k += 1
+            block = 2
+            continue
         # Pass 1: every row from the latest solution before the block.
         first = solve(rows, np.tile(previous, (rows.size, 1)), predict)
         # Pass 2: every row from its predecessor's pass-1 solution (a failed row passes its start on).
@@ -388,7 +401,7 @@ def branch_solutions(robot, tool, goal_R, goal_p, *, hints=None, position_only=F
                 break
         previous = q[last].copy() if ok[last] else starts[settled - 1].copy()
         k = last + 1
-        block = min(2 * block, 1024) if settled == rows.size else max(8, 2 * settled)
+        block = min(2 * block, 512) if settled == rows.size else 1 if settled <= 2 else 2 * settled
     return IKSolution(q, ok, e_p, e_r, its)
 
 
