@@ -17,7 +17,8 @@ default KR-270 plan with the joint margin 0 and 2 deg (poses on a limit); with
 reflector normals along the tool axis and one tracker 3 m in front
 (3000, 0, 1000) mm, rho0 with visibility against rho0 without it; two
 placements (3000, 0, 1000) and (0, -3000, 1000) mm; a floor keep-out box
-(z <= 0 mm). Every plan is checked against its constraints here.
+(z <= 0 mm) and a box on the forearm of the default plan's first pose. Every
+plan is checked against its constraints here.
 """
 
 import argparse
@@ -107,13 +108,25 @@ def feasibility_cases(candidates=10000, seed=0):
         ("kr270 + normals, tracker (3000, 0, 1000)", normals, dict(trackers=[front])),
         ("kr270 + normals, trackers (3000, 0, 1000), (0, -3000, 1000)", normals, dict(trackers=[front, side])),
         ("kr270, floor keep-out z <= 0", floor, {}),
+        ("kr270, keep-out box on the forearm of the default plan's pose 1", None, {}),
     ]
     lines = []
+    default_plan = None
     for label, robot, kw in cases:
+        if robot is None:
+            # A 200 mm cube around the middle of the forearm (joint 3 -> 4) at the first pose of
+            # the default plan: that plan enters it, the new one must not.
+            o = kr270.joint_origins(default_plan.q[:1])[0]
+            centre = (o[2] + o[3]) / 2.0
+            robot = kr270.replace(keep_out=((centre - 100.0, centre + 100.0),))
+            entered = not Feasibility.build(robot).feasible(default_plan.q[:1])[0]
+            label += f" (entered by the default plan: {entered})"
         f = Feasibility.build(robot, **kw)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = doe.design(robot, candidates=candidates, seed=seed, feasibility=f)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        if "default" in label and default_plan is None:
+            default_plan = r.plan
         plan = r.plan
         lim = robot.joint_limits
         on_limit = int(np.sum(np.isclose(plan.q, lim[:, 0], atol=1e-6) | np.isclose(plan.q, lim[:, 1], atol=1e-6)))
@@ -127,7 +140,7 @@ def feasibility_cases(candidates=10000, seed=0):
                      f" of {robot.n_points}; measurements per station {per}")
         lines.append(f"{label}: rho0 {r.rho0 * 1000:.3f} um (bound {r.bound * 1000:.3f} um), {r.poses} poses, "
                      f"{on_limit} joint values on a limit, constraints hold: {ok}{extra}; "
-                     f"{r.candidates} candidates, {wall:.1f} s")
+                     f"{r.candidates} candidates, {wall:.1f} s wall, {cpu:.1f} s CPU")
     return lines
 
 

@@ -271,3 +271,18 @@ def test_evaluate_uses_the_plans_stations_and_points(kr270n, tracked):
     # Every point seen from one station would claim better accuracy: the columns matter.
     from doe.plan import Plan
     assert evaluate(kr270n, Plan(plan.q, plan.repeats)).rho0 < 0.99 * result.rho0
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--tracker", "3000,0"], "--tracker"),
+    (["--tracker", "3000,0,1000"], "normals"),                 # planar2r has no normals
+    (["--joint-margin", "200"], "joint 1"),
+    (["--joint-margin", "-1"], "--joint-margin"),
+])
+def test_design_feasibility_mistakes_are_one_line(argv, match, tmp_path, capsys):
+    plan, report = tmp_path / "plan.csv", tmp_path / "design.json"
+    status = main(["design", "--robot", "planar2r", "--test-pose=-45,20", "--measurements", "4",
+                   "--candidates", "50", "-o", str(plan), "--report", str(report)] + argv)
+    err = capsys.readouterr().err
+    assert status == 2 and len(err.strip().splitlines()) == 1 and match in err
+    assert not plan.exists() and not report.exists()
