@@ -120,7 +120,9 @@ def kr270_design(tmp_path_factory):
 
 
 def check_design_json(doc):
-    assert set(doc) == DESIGN_FIELDS
+    # SPEC's keys, and of the v2 additions only the feasibility record (reports only gain keys).
+    assert set(doc) == DESIGN_FIELDS | {"feasibility"}
+    assert doc["feasibility"]["joint_margin"] == 2.0
     assert doc["schema_version"] == 1
     for key in ("rho0", "bound", "efficiency", "sigma", "time_s", "random_rho0", "d_optimal_rho0"):
         assert isinstance(doc[key], float) and np.isfinite(doc[key]) and doc[key] > 0, key

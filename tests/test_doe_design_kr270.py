@@ -117,7 +117,10 @@ def test_better_than_random_and_d_optimal(default_design, kr270):
 def test_design_document_has_specs_fields(default_design):
     doc = doe.design_document(default_design)
     assert set(doc) == {"schema_version", "rho0", "bound", "efficiency", "measurements", "poses",
-                        "sigma", "criterion", "candidates", "time_s", "random_rho0", "d_optimal_rho0"}
+                        "sigma", "criterion", "candidates", "time_s", "random_rho0", "d_optimal_rho0",
+                        "feasibility"}
+    assert doc["feasibility"] == {"joint_margin": 2.0, "workcell_margin_mm": 0.0, "keep_out": 0,
+                                  "link_radius_mm": 50.0}
     assert doc["schema_version"] == 1 and doc["rho0"] == default_design.rho0
 
 
