@@ -319,3 +319,42 @@ def test_exchange_makes_the_moves_of_the_definition_ties_included(fixed_poses):
         new, value, moves = exchange(A, crit, counts, rows=F, fixed_poses=fixed_poses)
         expected = _reference_exchange(A, crit, counts, fixed_poses)
         assert moves > 0 and np.array_equal(new, expected), crit.name
+
+
+def _full_value(crit, A, counts):
+    return float(crit.value(np.einsum("k,kab->ab", counts.astype(float), A)))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fixed_pose_exchange_ends_where_no_move_or_swap_improves(seed):
+    # The exchange's stopping rule, checked by full evaluation of every neighbour: no pose of
+    # the design replaced by another pool candidate (same repeats), and no two poses swapping
+    # their repeats, improves the criterion.  Repeats (3, 2, 2) make swaps matter.  Catches a
+    # wrong sign in the swap values (M + delta A_a instead of M - delta A_a) or swaps never tried.
+    rng = np.random.default_rng(100 + seed)
+    F = rng.standard_normal((9, 2, 3))
+    A = np.einsum("kra,krb->kab", F, F)
+    crit = LCriterion(rng.standard_normal((3, 2)))
+    start = np.zeros(9, dtype=int)
+    start[rng.choice(9, 3, replace=False)] = [3, 2, 2]
+    counts, value, _ = exchange(A, crit, start, rows=F, fixed_poses=True)
+    assert sorted(counts[counts > 0].tolist()) == [2, 2, 3]
+    assert value == pytest.approx(_full_value(crit, A, counts), rel=1e-12)
+    design = np.flatnonzero(counts)
+    for i in design:
+        for j in np.flatnonzero(counts == 0):                      # replace pose i by candidate j
+            c = counts.copy()
+            c[j], c[i] = c[i], 0
+            assert _full_value(crit, A, c) >= value * (1 - 1e-9), (i, j)
+        for j in design:                                          # swap the repeats of i and j
+            c = counts.copy()
+            c[i], c[j] = c[j], c[i]
+            assert _full_value(crit, A, c) >= value * (1 - 1e-9), (i, j)
+
+
+def test_repeat_pattern_refuses_impossible_splits():
+    assert repeat_pattern(7, 1).tolist() == [7]
+    assert repeat_pattern(7, 7).tolist() == [1] * 7
+    for m in (0, 8):
+        with pytest.raises(ValueError, match="cannot spread 7 measurements"):
+            repeat_pattern(7, m)
