@@ -30,7 +30,7 @@ over the unknowns and C their covariance from the identification.
 """
 
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -39,7 +39,7 @@ from model.inverse_kinematics import IKOptions, ToolFrame, solve_pose, task_jaco
 from model.tool import rigid_fit
 from model.unknowns import POINT_SUFFIXES, STATION_SUFFIXES, Unknowns, test_pose_jacobian
 
-__all__ = ["CalibratedModel", "CompensationResult", "TargetError", "model_from_result",
+__all__ = ["CalibratedModel", "CompensationOptions", "CompensationResult", "TargetError", "model_from_result",
            "compensate", "compensate_poses", "predicted_tcp_error", "generic_rank", "OK"]
 
 #: The ``status`` of a target that was corrected.
@@ -409,18 +409,19 @@ def generic_rank(robot, position_only, *, n_configs=8, seed=0, rtol=1e-8):
     return cached[key]
 
 
-def compensate(model, q, *, position_only=False, max_iterations=50, position_tolerance=1e-9,
-               orientation_tolerance=1e-11, singular_tolerance=1e-3, orientation_length=1000.0,
-               check_limits=True, check_singular=True, production_tool=None, keep_going=False):
-    r"""Corrected joints of each nominal joint target ``q`` (see the module docstring).
+@dataclass(frozen=True)
+class CompensationOptions:
+    """Settings of :func:`compensate` and :func:`compensate_poses` (``compensate`` flags).
 
-    Parameters
+    Attributes
     ----------
-    model : CalibratedModel
-    q : array, shape (K, n_joints), [deg or mm]
-        Joint targets of the nominal program.
     position_only : bool
         Match the TCP alone, with the smallest joint change.
+    production_tool : ToolFrame or None
+        A production tool frame in F (``--tool-frame``, ``--tcp``) instead of the
+        measurement tool's frame.
+    keep_going : bool
+        Mark targets that cannot be corrected in ``status`` instead of raising.
     max_iterations : int
     position_tolerance : float, [mm]
         TCP error at which the iteration stops.
@@ -436,10 +437,40 @@ def compensate(model, q, *, position_only=False, max_iterations=50, position_tol
         Refuse a target or a correction outside the joint limits.
     check_singular : bool
         Refuse a target or a correction near a singularity.
-    production_tool : ToolFrame, optional
-        A production tool frame in F instead of the measurement tool's.
-    keep_going : bool
-        Mark targets that cannot be corrected in ``status`` instead of raising.
+    """
+
+    position_only: bool = False
+    production_tool: ToolFrame | None = None
+    keep_going: bool = False
+    max_iterations: int = 50
+    position_tolerance: float = 1e-9
+    orientation_tolerance: float = 1e-11
+    singular_tolerance: float = 1e-3
+    orientation_length: float = 1000.0
+    check_limits: bool = True
+    check_singular: bool = True
+
+
+def _options(options, overrides):
+    o = CompensationOptions() if options is None else options
+    unknown = set(overrides) - {f.name for f in fields(CompensationOptions)}
+    if unknown:
+        raise TypeError(f"unknown compensation option(s): {', '.join(sorted(unknown))}")
+    return replace(o, **overrides) if overrides else o
+
+
+def compensate(model, q, options=None, **overrides):
+    r"""Corrected joints of each nominal joint target ``q`` (see the module docstring).
+
+    Parameters
+    ----------
+    model : CalibratedModel
+    q : array, shape (K, n_joints), [deg or mm]
+        Joint targets of the nominal program.
+    options : CompensationOptions, optional
+    **overrides
+        Fields of :class:`CompensationOptions` changed on top of ``options``
+        (``compensate(model, q, position_only=True)``).
 
     Returns
     -------
@@ -452,50 +483,48 @@ def compensate(model, q, *, position_only=False, max_iterations=50, position_tol
         singularity, or unreachable: no convergence; e.g. a full pose for a robot with
         fewer than 6 joints), unless ``keep_going``.
     """
-    nominal = model.nominal
-    q = nominal.check_joints(q)
-    tool_nominal, _ = model.tool_frames(production_tool)
-    R_F, o_F = nominal.flange_pose(q)
-    return compensate_poses(model, R_F @ tool_nominal.rotation, o_F + R_F @ tool_nominal.origin, q,
-                            position_only=position_only, max_iterations=max_iterations,
-                            position_tolerance=position_tolerance, orientation_tolerance=orientation_tolerance,
-                            singular_tolerance=singular_tolerance, orientation_length=orientation_length,
-                            check_limits=check_limits, check_singular=check_singular,
-                            production_tool=production_tool, keep_going=keep_going)
+    o = _options(options, overrides)
+    q = model.nominal.check_joints(q)
+    tool_nominal, _ = model.tool_frames(o.production_tool)
+    R_F, o_F = model.nominal.flange_pose(q)
+    return compensate_poses(model, R_F @ tool_nominal.rotation, o_F + R_F @ tool_nominal.origin, q, o)
 
 
-def compensate_poses(model, goal_R, goal_p, q_nominal, *, position_only=False, max_iterations=50,
-                     position_tolerance=1e-9, orientation_tolerance=1e-11, singular_tolerance=1e-3,
-                     orientation_length=1000.0, check_limits=True, check_singular=True, production_tool=None,
-                     keep_going=False, status=None):
+def compensate_poses(model, goal_R, goal_p, q_nominal, options=None, *, status=None, **overrides):
     r"""Joints with which the identified robot puts the tool frame at the goal poses.
 
     .. math:: R^{id}(q') = R_g, \qquad p^{id}(q') = p_g
 
     Newton from the nominal solution ``q_nominal`` (with ``position_only``: the
-    solution nearest it). Other parameters as :func:`compensate`.
+    solution nearest it).
 
     Parameters
     ----------
+    model : CalibratedModel
     goal_R : array, shape (K, 3, 3)
         Goal orientation of the tool frame in the robot base frame.
     goal_p : array, shape (K, 3), [mm]
         Goal TCP in the robot base frame.
     q_nominal : array, shape (K, n_joints), [deg or mm]
         The nominal robot's joints at the goals (for joint targets: the targets).
+    options : CompensationOptions, optional
     status : list of str, optional
         Targets already known not to be correctable (not ``"ok"``) are skipped.
+    **overrides
+        Fields of :class:`CompensationOptions` changed on top of ``options``.
 
     Returns
     -------
     CompensationResult
     """
+    o = _options(options, overrides)
     nominal = model.nominal
     identified = model.identified_robot()
     q = nominal.check_joints(q_nominal)
     K, n = q.shape
     status = [OK] * K if status is None else list(status)
-    _, tool = model.tool_frames(production_tool)
+    _, tool = model.tool_frames(o.production_tool)
+    position_only, keep_going = o.position_only, o.keep_going
     rank = generic_rank(nominal, position_only)
 
     def mark(rows, messages):
@@ -505,11 +534,11 @@ def compensate_poses(model, goal_R, goal_p, q_nominal, *, position_only=False, m
                 if not keep_going:
                     raise TargetError(int(k), message)
 
-    if check_limits:
+    if o.check_limits:
         outside = np.flatnonzero(~nominal.within_limits(q))
         mark(outside, [_limits_message(nominal, q[k], "target") for k in outside])
-    if check_singular:
-        _check_singular(nominal, q, tool.origin, position_only, rank, singular_tolerance, orientation_length,
+    if o.check_singular:
+        _check_singular(nominal, q, tool.origin, position_only, rank, o.singular_tolerance, o.orientation_length,
                         "target", mark)
     qc = q.copy()
     err_p = np.zeros(K)
@@ -517,8 +546,8 @@ def compensate_poses(model, goal_R, goal_p, q_nominal, *, position_only=False, m
     iterations = np.zeros(K, dtype=int)
     rows = np.flatnonzero([s == OK for s in status])
     if rows.size:
-        options = IKOptions(max_iterations=max_iterations, position_tolerance=position_tolerance,
-                            orientation_tolerance=orientation_tolerance, orientation_length=orientation_length)
+        options = IKOptions(max_iterations=o.max_iterations, position_tolerance=o.position_tolerance,
+                            orientation_tolerance=o.orientation_tolerance, orientation_length=o.orientation_length)
         sol = solve_pose(identified, tool, np.asarray(goal_R)[rows], np.asarray(goal_p)[rows], q[rows],
                          position_only=position_only, anchor=q[rows] if position_only else None, options=options)
         qc[rows], err_p[rows], err_r[rows], iterations[rows] = (
@@ -529,21 +558,21 @@ def compensate_poses(model, goal_R, goal_p, q_nominal, *, position_only=False, m
         failed = rows[~sol.converged]
         if failed.size and not hint:
             # Newton wandering off from a nearly singular start: say so.
-            A = task_jacobian(nominal, q[failed], tool.origin, position_only, orientation_length)
+            A = task_jacobian(nominal, q[failed], tool.origin, position_only, o.orientation_length)
             s = np.linalg.svd(A, compute_uv=False)
             ratio = s[:, rank - 1] / s[:, 0]
         mark(failed, [f"the identified robot cannot reach the {what} (error {err_p[k]:.3g} mm, "
-                      f"{np.degrees(err_r[k]):.3g} deg after {max_iterations} iterations){hint}"
+                      f"{np.degrees(err_r[k]):.3g} deg after {o.max_iterations} iterations){hint}"
                       + (f"; the target is close to a singularity (singular value ratio {ratio[i]:.2g})"
-                         if not hint and ratio[i] < 10 * singular_tolerance else "")
+                         if not hint and ratio[i] < 10 * o.singular_tolerance else "")
                       for i, k in enumerate(failed)])
     qc = wrap_into_limits(nominal, qc)
-    if check_limits:
+    if o.check_limits:
         outside = np.flatnonzero(~nominal.within_limits(qc))
         mark(outside, [_limits_message(nominal, qc[k], "corrected joints") for k in outside])
-    if check_singular:
-        _check_singular(identified, qc, tool.origin, position_only, rank, singular_tolerance, orientation_length,
-                        "corrected joints", mark)
+    if o.check_singular:
+        _check_singular(identified, qc, tool.origin, position_only, rank, o.singular_tolerance,
+                        o.orientation_length, "corrected joints", mark)
     return CompensationResult(qc, q, err_p, np.degrees(err_r), iterations, status)
 
 

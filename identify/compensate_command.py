@@ -237,7 +237,7 @@ def _fmt(v, digits=9):
 
 
 def run(args):
-    from .compensate import OK, TargetError, compensate, compensate_poses, predicted_tcp_error
+    from .compensate import OK, CompensationOptions, TargetError, compensate, compensate_poses, predicted_tcp_error
     from .measurements import radians_message
 
     check_outputs([("-o", args.output)], [("targets file", args.targets), ("result file", args.result)])
@@ -251,6 +251,8 @@ def run(args):
     program = read_program(args.targets, robot, getattr(args, "orientation", None))
     status = [p or OK for p in program.problems]
     tool_nominal, _ = model.tool_frames(production)
+    options = CompensationOptions(position_only=args.position_only, production_tool=production,
+                                  keep_going=keep_going)
 
     def refuse_first_failure():
         bad = [k for k, s in enumerate(status) if s != OK]
@@ -264,8 +266,7 @@ def run(args):
             R_goal, p_goal = _goal_poses(program, status, user)
             q_nominal = _nominal_joints(robot, tool_nominal, R_goal, p_goal, program, status, keep_going)
             refuse_first_failure()
-            result = compensate_poses(model, R_goal, p_goal, q_nominal, position_only=args.position_only,
-                                      production_tool=production, keep_going=keep_going, status=status)
+            result = compensate_poses(model, R_goal, p_goal, q_nominal, options, status=status)
         else:
             convention = getattr(args, "orientation", None)
             if user is not None:
@@ -277,8 +278,7 @@ def run(args):
             radians = radians_message(program.q, robot, str(args.targets))
             if radians:
                 print(f"{PROG}: warning: {radians}", file=sys.stderr)
-            result = compensate(model, program.q, position_only=args.position_only, production_tool=production,
-                                keep_going=keep_going)
+            result = compensate(model, program.q, options)
     except TargetError as e:
         raise DataFileError(args.targets, e.message, program.lines[e.row]) from None
     ok = result.ok
