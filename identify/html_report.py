@@ -76,10 +76,12 @@ def _residual_bars(document):
         for i, c in enumerate(order):
             if c in marks:
                 ax.annotate("x" if marks[c] == "excluded" else "!", (i, top * 1.02), ha="center",
-                            color="tab:red", fontsize=9, annotation_clip=False)
+                            color="tab:red", fontsize=11, fontweight="bold", annotation_clip=False)
     if marks:
-        axes[0, 0].bar([], [], color="tab:red", label="outlier config (x excluded, ! kept)")
-        axes[0, 0].legend(loc="upper right", fontsize=8)
+        from matplotlib.patches import Patch
+
+        axes[0, 0].legend(handles=[Patch(color="tab:red", label="config with an outlier (x excluded, ! kept)")],
+                          loc="upper right", fontsize=8)
     ax = axes[-1, 0]
     step = max(1, len(order) // 30)
     ax.set_xticks(x[::step])
