@@ -134,6 +134,19 @@ def _tradeoff_figure(document, result):
     return figure(fig, caption, "rho0 against the number of poses")
 
 
+def _feasibility_table(f):
+    """The margins, keep-out boxes and tracker placements every pose meets (``feasibility``)."""
+    labels = {"joint_margin": "joint margin [deg, mm for prismatic]", "workcell_margin_mm": "work-cell margin [mm]",
+              "keep_out": "keep-out boxes", "link_radius_mm": "link capsule radius [mm]",
+              "acceptance_deg": "reflector acceptance [deg]"}
+    rows = [[labels.get(k, k), number(v, "d" if isinstance(v, int) else ".6g", f"feasibility.{k}")]
+            for k, v in f.items() if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    for i, t in enumerate(f.get("trackers") or []):
+        rows.append([f"tracker {t['station']} [mm, base frame]",
+                     ", ".join(format(v, ".6g") for v in t["position_mm"])])
+    return table(["", "value"], rows)
+
+
 _SUMMARY = [("rho0 of the plan [mm]", "rho0", ".6g"), ("relaxed bound [mm]", "bound", ".6g"),
             ("certified efficiency", "efficiency", ".6f"), ("measurements N", "measurements", "d"),
             ("distinct poses m", "poses", "d"), ("noise sigma [mm]", "sigma", ".6g"),
@@ -167,9 +180,12 @@ def design_html(document, result, provenance, terminal_lines):
         rows += [["target rho0 [mm]", number(target["rho0"], ".6g", "target.rho0")],
                  ["N reaching the target", number(target["measurements"], "d", "target.measurements")],
                  ["its rho0 [mm]", number(target["achieved_rho0"], ".6g", "target.achieved_rho0")]]
-    rows += other_values(document, {key for _, key, _ in _SUMMARY} | {"criterion", "target", "tradeoff"})
-    sections = [section("Summary", table(["", "value"], rows)),
-                plan_section(robot, result.plan, result.test_poses)]
+    rows += other_values(document, {key for _, key, _ in _SUMMARY} | {"criterion", "target", "tradeoff",
+                                                                      "feasibility"})
+    sections = [section("Summary", table(["", "value"], rows))]
+    if document.get("feasibility"):
+        sections.append(section("Feasibility", _feasibility_table(document["feasibility"])))
+    sections.append(plan_section(robot, result.plan, result.test_poses))
     parts = []
     if document.get("tradeoff"):
         parts.append(table(["poses m", "repeats", "rho0 [mm]"],

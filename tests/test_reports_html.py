@@ -138,7 +138,7 @@ REQUIRED = {
                  "residuals.after.distance.rms", "residuals.after.coordinate.max", "tool_points.0.estimate.0",
                  "stations.0.translation.2"],
     "design": ["rho0", "bound", "efficiency", "measurements", "poses", "sigma", "candidates", "random_rho0",
-               "d_optimal_rho0", "tradeoff.0.rho0"],
+               "d_optimal_rho0", "tradeoff.0.rho0", "feasibility.joint_margin", "feasibility.link_radius_mm"],
     "evaluate": ["rho0", "mc_rho0", "mc_ci95.0", "mc_ci95.1", "trials", "uncompensated_rms",
                  "mc_rho0_per_test_pose.0"],
 }
