@@ -429,3 +429,44 @@ def test_a_production_tcp_is_not_moved_by_the_measured_points(kr270):
     C[unknowns.index("px1"), unknowns.index("px1")] = 0.03 ** 2
     m = CalibratedModel(kr270, np.zeros(18), kr270.tool_points.copy(), unknowns, C)
     np.testing.assert_allclose(predicted_tcp_error(m, q, tcp=[250.0, 30.0, -40.0]), 0.03, rtol=1e-12)
+
+
+# --- inverse kinematics ------------------------------------------------------------------------------
+
+def test_task_jacobian_is_the_finite_difference_of_the_tool_pose(kr270):
+    from model.inverse_kinematics import task_jacobian
+    from model.rotations import vector_from_rotation
+
+    q = _program(kr270, 3, seed=11)
+    tool = ToolFrame(_frame(TOOL_FRAME)[0], np.array([310.5, -12.0, 85.25]))
+    A = task_jacobian(kr270, q, tool.origin, False, 1000.0)
+    h = 1e-5                                                            # deg
+    for j in range(6):
+        dq = np.zeros(6)
+        dq[j] = h
+        Rp, pp = tool_pose(kr270, tool, q + dq)
+        Rm, pm = tool_pose(kr270, tool, q - dq)
+        np.testing.assert_allclose(A[:, :3, j], (pp - pm) / (2 * h), atol=1e-5)        # mm/deg
+        rot = vector_from_rotation(Rp @ np.swapaxes(Rm, 1, 2)) / (2 * h)               # rad/deg
+        np.testing.assert_allclose(A[:, 3:, j], 1000.0 * rot, atol=1e-5)
+
+
+def test_continuity_blocks_give_the_row_after_row_rule(kr270):
+    """branch_solutions (blocks of rows solved together) = the rule written out: the first row's
+    multi-start solution nearest mid-range, each later row Newton from the previous row's solution."""
+    from model.inverse_kinematics import branch_solutions, multi_start, wrap_into_limits
+
+    # A smooth stretch, unrelated targets (blocks settle row by row there), a smooth stretch again.
+    q = np.concatenate([_path(kr270, 400)[::20], _program(kr270, 5, seed=8), _path(kr270, 100)[50:56]])
+    tool = ToolFrame.at(kr270.tcp)
+    R, p = tool_pose(kr270, tool, q)
+    got = branch_solutions(kr270, tool, R, p)
+    assert np.all(got.converged)
+    mid = kr270.joint_limits.mean(axis=1)
+    expected = [multi_start(kr270, tool, R[:1], p[:1], mid[None, :]).q[0]]
+    for k in range(1, len(q)):
+        step = solve_pose(kr270, tool, R[k:k + 1], p[k:k + 1], expected[-1][None, :])
+        assert step.converged[0]
+        expected.append(wrap_into_limits(kr270, step.q)[0])
+    expected = np.array(expected)
+    np.testing.assert_allclose(got.q, expected, atol=1e-6)
