@@ -28,6 +28,9 @@ def _common(p, test_pose=True):
         p.add_argument("--test-pose", action="append", default=None, metavar="Q",
                        help="test pose, comma-separated joints in deg (write --test-pose=-45,20); repeatable")
     p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
+    from model.units import add_unit_arguments
+
+    add_unit_arguments(p, "plans, candidates files and --test-pose" if test_pose else "the plan")
 
 
 def get_argument_parser():

@@ -91,10 +91,11 @@ def generate_candidates(robot, K, seed=0, *, method="sobol", max_draws=None, fea
     return np.concatenate(kept)[:K]
 
 
-def read_candidates(path, robot):
+def read_candidates(path, robot, units=None):
     """Candidate poses from a CSV file with a header naming ``q1..qN`` (other columns ignored).
 
-    ``#`` lines are comments. Every row must be finite, within the joint limits
+    ``#`` lines are comments; ``units`` (:class:`model.units.InputUnits`) converts the joint values
+    and checks them for radians first. Every row must be finite, within the joint limits
     and keep every reference point inside the work-cell box; a row that is not
     is an error naming its line.
 
@@ -104,8 +105,12 @@ def read_candidates(path, robot):
     """
     from model.joint_table import read_joint_table
 
+    from model.units import InputUnits
+
     table = read_joint_table(path, robot, "candidates", "candidate pose")
-    q, lines = table.q, table.lines
+    units = InputUnits() if units is None else units
+    q, lines = units.joints_to_spec(table.q, robot), table.lines
+    units.check_radians(q, robot, str(path))   # before the limits: radians are "inside" but wrong
     lim = robot.joint_limits
     for k in np.flatnonzero(~robot.within_limits(q)):
         j = int(np.flatnonzero((q[k] < lim[:, 0] - 1e-9) | (q[k] > lim[:, 1] + 1e-9))[0])

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.cli_support import check_outputs, parse_joint_values, parse_names, robot_input, write_files_atomic
+from model.cli_support import check_outputs, parse_names, parse_test_poses, robot_input, write_files_atomic
 from model.errors import UserError
 
 __all__ = ["run", "summary_lines"]
@@ -106,8 +106,8 @@ def run(args):
     import time
 
     started = _process_started()               # the time printed is the whole command's
-    from identify.measurements import radians_message
     from model import load_robot
+    from model.units import units_from_args
     from model.unknowns import parse_known
 
     from .candidates import read_candidates
@@ -119,20 +119,18 @@ def run(args):
     check_outputs([("-o", args.output), ("--report", args.report), ("--html", args.html)],
                   [("candidates file", args.candidates_file), robot_input(args.robot)])
     robot = load_robot(args.robot)
+    units = units_from_args(args)
     test_poses = None
     if args.test_pose:
-        test_poses = np.array([parse_joint_values(t, robot.n_joints) for t in args.test_pose])
+        test_poses = parse_test_poses(args.test_pose, robot, units)
     known = None if args.known is None else parse_known(args.known)
     fix = parse_names(args.fix)
     for name in fix:
         robot.parameter_index(name)
     candidates_source = None
     if args.candidates_file:
-        candidates = read_candidates(args.candidates_file, robot)
+        candidates = read_candidates(args.candidates_file, robot, units)
         candidates_source = str(args.candidates_file)
-        radians = radians_message(candidates, robot, candidates_source)
-        if radians:
-            print(f"python -m doe design: warning: {radians}", file=sys.stderr)
     else:
         if args.candidates < 1:
             raise UserError(f"--candidates {args.candidates}: expected a positive number of poses")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.cli_support import check_outputs, parse_joint_values, parse_names, robot_input, write_files_atomic
+from model.cli_support import check_outputs, parse_names, parse_test_poses, robot_input, write_files_atomic
 from model.errors import UserError
 
 __all__ = ["run", "evaluation_document", "monte_carlo_warnings"]
@@ -79,20 +79,23 @@ def run(args):
     from model.unknowns import parse_known
 
     from .evaluate import ProgressBar, evaluate
+    from model.units import units_from_args
+
     from .plan import check_plan, read_plan
     from .simulate import DEFAULT_DEVIATION_STD
 
     check_outputs([("--report", args.report), ("--html", args.html)],
                   [("plan", args.plan), robot_input(args.robot)])
     robot = load_robot(args.robot)
-    plan = read_plan(args.plan, robot)
+    units = units_from_args(args)
+    plan = read_plan(args.plan, robot, units)
     check_plan(plan, robot, args.plan, "python -m doe evaluate")
     known = robot.known if args.known is None else parse_known(args.known)
     fix = parse_names(args.fix)
     for name in fix:
         robot.parameter_index(name)
     if args.test_pose:
-        test_poses = np.array([parse_joint_values(t, robot.n_joints) for t in args.test_pose])
+        test_poses = parse_test_poses(args.test_pose, robot, units)
     elif robot.test_pose is not None:
         test_poses = robot.test_pose[None, :]
     else:

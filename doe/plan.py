@@ -8,7 +8,6 @@ and the indices of the points it sees, joined by ``;`` (SPEC, Design feasibility
 
 import csv
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,15 +75,11 @@ class Plan:
         return np.repeat(self.q, self.repeats, axis=0)
 
 
-def _station_key(sid):
-    return (0, int(sid[1:])) if sid[:1] == "S" and sid[1:].isdigit() else (1, sid)
+def read_plan(path, robot, units=None):
+    """Read and validate a plan CSV for ``robot`` (joint count; limits are the caller's business).
 
-
-TRACKER_COLUMNS = ["station", "tracker_x", "tracker_y", "tracker_z", "points"]
-
-
-def read_plan(path, robot):
-    """Read and validate a plan CSV for ``robot`` (joint count; limits are the caller's business)."""
+    ``units`` (:class:`model.units.InputUnits`) converts the joint values to deg / mm and checks
+    them for radians (default: deg, check on)."""
     path = Path(path)
     if not path.is_file():
         raise DataFileError(path, "no such plan file")
@@ -136,10 +131,16 @@ def read_plan(path, robot):
             points.append(seen)
     if not q:
         raise DataFileError(path, "plan has no pose")
+    from model.units import InputUnits
+
+    units = InputUnits() if units is None else units
+    q = units.joints_to_spec(np.array(q), robot)
+    units.check_radians(q, robot, str(path))
     if with_stations:
-        return Plan(np.array(q), np.array(repeats, dtype=int), tuple(ids), tuple(stations), trackers,
+        trackers = {sid: units.lengths_to_spec(c) for sid, c in trackers.items()}
+        return Plan(q, np.array(repeats, dtype=int), tuple(ids), tuple(stations), trackers,
                     np.array(points, dtype=bool))
-    return Plan(np.array(q), np.array(repeats, dtype=int), tuple(ids))
+    return Plan(q, np.array(repeats, dtype=int), tuple(ids))
 
 
 def _station_cells(path, line, cells, n_points):
@@ -193,13 +194,7 @@ def _number(v):
 
 def check_plan(plan, robot, path, prog):
     """Checks a command makes on a plan it was given: every pose within the joint limits
-    (else a one-line error naming the pose), and a stderr warning when the joint values
-    look like radians (as identify warns for measurements)."""
-    from identify.measurements import radians_message
-
-    message = radians_message(plan.q, robot, str(path))
-    if message:
-        print(f"{prog}: warning: {message}", file=sys.stderr)
+    (else a one-line error naming the pose). Radians are checked on reading (:func:`read_plan`)."""
     inside = robot.within_limits(plan.q)
     if not np.all(inside):
         k = int(np.flatnonzero(~inside)[0])

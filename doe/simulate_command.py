@@ -31,7 +31,9 @@ def run(args):
     check_outputs([("-o", args.output), ("--truth", args.truth)],
                   [("plan", args.plan), robot_input(args.robot)])
     robot = load_robot(args.robot)
-    plan = read_plan(args.plan, robot)
+    from model.units import units_from_args
+
+    plan = read_plan(args.plan, robot, units_from_args(args))
     check_plan(plan, robot, args.plan, "python -m doe simulate")
     tracker = None
     if args.tracker_noise is not None:

@@ -27,6 +27,9 @@ def get_argument_parser():
     p.add_argument("--validate", default=None, metavar="MEAS.csv", help="held-out measurements to check")
     p.add_argument("--plots", default=None, metavar="DIR", help="write residual plots (PNG) here")
     p.add_argument("--html", default=None, metavar="FILE", help="also write a self-contained HTML report")
+    from model.units import add_unit_arguments
+
+    add_unit_arguments(p, "MEAS.csv and --validate (coordinates; joint values)")
     p.add_argument("--accept-implausible", action="store_true",
                    help="keep a fit that fails the plausibility checks (units, convergence, deviations beyond "
                         "the robot file's plausible limits): a warning and plausible: false in result.json")
@@ -63,6 +66,9 @@ def get_compensate_parser():
                    help="production tool frame in F (mm, rotation vector deg)")
     p.add_argument("--user-frame", default=None, metavar="X,Y,Z,RX,RY,RZ",
                    help="frame of the Cartesian targets in the robot base frame (mm, rotation vector deg)")
+    from model.units import add_unit_arguments
+
+    add_unit_arguments(p, "TARGETS.csv (x,y,z; joint columns), written back in the same units")
     return p
 
 

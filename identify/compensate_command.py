@@ -81,12 +81,17 @@ def with_payload(model, text):
     return dataclasses.replace(model, nominal=model.nominal.replace(nongeometric=ng.with_payload(values[0], com)))
 
 
-def read_targets(path, robot):
-    """Header, rows (list of cells), their 1-based lines, and q (K, n_joints) [deg or mm]."""
+def read_targets(path, robot, units=None):
+    """Header, rows (list of cells), their 1-based lines, and q (K, n_joints) [deg or mm] (converted
+    from ``units``, :class:`model.units.InputUnits`, and checked for radians: also a one-row file)."""
     from model.joint_table import read_joint_table
+    from model.units import InputUnits
 
+    units = InputUnits() if units is None else units
     table = read_joint_table(path, robot, "targets", "target rows")
-    return table.header, table.rows, table.lines, table.q
+    q = units.joints_to_spec(table.q, robot)
+    units.check_radians(q, robot, str(path))
+    return table.header, table.rows, table.lines, q
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,7 +125,7 @@ class Program:
         return self.xyz is not None
 
 
-def read_program(path, robot, orientation=None):
+def read_program(path, robot, orientation=None, units=None):
     """Read TARGETS.csv: joint targets (as before) or Cartesian targets (module docstring).
 
     Header defects are a :class:`DataFileError`; a row whose cells are not finite numbers,
@@ -145,7 +150,7 @@ def read_program(path, robot, orientation=None):
         if any(c in header for c in ("x", "y", "z")):
             missing = [c for c in ("x", "y", "z") if c not in header]
             raise DataFileError(path, f"header lacks column(s) {','.join(missing)} of a Cartesian target", line)
-        header, rows, lines, q = read_targets(path, robot)
+        header, rows, lines, q = read_targets(path, robot, units)
         return Program(header, rows, lines, q, None, None, None, [""] * len(rows))
     try:
         convention = convention_from_header(header, orientation)
@@ -188,8 +193,14 @@ def read_program(path, robot, orientation=None):
         checked = orientation_problems(orientation_values[usable], convention)
         for k, message in zip(np.flatnonzero(usable), checked):
             problems[k] = message
-    q = values[:, 3 + n_o:] if present else None
-    return Program(header, rows, lines, q, values[:, :3], orientation_values, convention, problems)
+    from model.units import InputUnits
+
+    units = InputUnits() if units is None else units
+    q = units.joints_to_spec(values[:, 3 + n_o:], robot) if present else None
+    if q is not None and np.all(np.isfinite(q)):
+        units.check_radians(q, robot, str(path))
+    return Program(header, rows, lines, q, units.lengths_to_spec(values[:, :3]), orientation_values, convention,
+                   problems)
 
 
 def _is_number(cell):
@@ -237,8 +248,9 @@ def _fmt(v, digits=9):
 
 
 def run(args):
+    from model.units import units_from_args
+
     from .compensate import OK, CompensationOptions, TargetError, compensate, compensate_poses, predicted_tcp_error
-    from .measurements import radians_message
 
     check_outputs([("-o", args.output)], [("targets file", args.targets), ("result file", args.result)])
     output_mode = getattr(args, "output_mode", "joints")
@@ -248,7 +260,8 @@ def run(args):
     if getattr(args, "payload", None) is not None:
         model = with_payload(model, args.payload)
     robot = model.nominal
-    program = read_program(args.targets, robot, getattr(args, "orientation", None))
+    units = units_from_args(args)
+    program = read_program(args.targets, robot, getattr(args, "orientation", None), units)
     status = [p or OK for p in program.problems]
     tool_nominal, _ = model.tool_frames(production)
     options = CompensationOptions(position_only=args.position_only, production_tool=production,
@@ -275,9 +288,6 @@ def run(args):
             if output_mode == "cartesian" and convention is None:
                 raise UserError("--output cartesian with joint targets: choose the columns to write with "
                                 "--orientation abc|wpr|quat|rotvec")
-            radians = radians_message(program.q, robot, str(args.targets))
-            if radians:
-                print(f"{PROG}: warning: {radians}", file=sys.stderr)
             result = compensate(model, program.q, options)
     except TargetError as e:
         raise DataFileError(args.targets, e.message, program.lines[e.row]) from None
@@ -286,7 +296,7 @@ def run(args):
     if np.any(ok):
         error[ok] = predicted_tcp_error(model, result.q[ok], tcp=None if production is None else production.origin)
     _warn_large_changes(args.targets, program.lines, result.dq_max, ok)
-    corrected = _corrected_columns(robot, result.q, tool_nominal, user, convention, output_mode, program)
+    corrected = _corrected_columns(robot, result.q, tool_nominal, user, convention, output_mode, program, units)
     text = _program_csv(program, corrected, ok, error, result.dq_max, result.status)
     n_failed = int(np.sum(~ok))
     if n_failed:
@@ -339,9 +349,13 @@ def _nominal_joints(robot, tool, R_goal, p_goal, program, status, keep_going):
     return q
 
 
-def _corrected_columns(robot, q, tool_nominal, user, convention, output_mode, program):
+def _corrected_columns(robot, q, tool_nominal, user, convention, output_mode, program, units=None):
     """Column name -> formatted cells of the corrected values (joints, or the pose for the nominal
-    controller: nominal forward kinematics of ``q`` with the nominal tool, in the user frame)."""
+    controller: nominal forward kinematics of ``q`` with the nominal tool, in the user frame), in the
+    units of the targets file (``units``: joints and x,y,z as ``--angle-unit``/``--length-unit`` say)."""
+    from model.units import InputUnits
+
+    units = InputUnits() if units is None else units
     from model.orientation import ORIENTATION_COLUMNS, orientation_from_rotation
 
     corrected = {}
@@ -354,11 +368,12 @@ def _corrected_columns(robot, q, tool_nominal, user, convention, output_mode, pr
         angles = orientation_from_rotation(R, convention)
         digits = 12 if convention == "quat" else 9
         for i, c in enumerate("xyz"):
-            corrected[c] = [_fmt(v) for v in p[:, i]]
+            corrected[c] = [_fmt(v) for v in p[:, i] / units.length_factor]
         for i, c in enumerate(ORIENTATION_COLUMNS[convention]):
             corrected[c] = [_fmt(v, digits) for v in angles[:, i]]
         if program.cartesian and program.q is None:
             return corrected          # no joint columns to update
+    q = units.joints_from_spec(q, robot)
     for j in range(robot.n_joints):
         corrected[f"q{j + 1}"] = [_fmt(v) for v in q[:, j]]
     return corrected

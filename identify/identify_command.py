@@ -19,12 +19,12 @@ def _warn(message):
     print(f"{PROG}: warning: {message}", file=sys.stderr)
 
 
-def _read(path, robot):
+def _read(path, robot, units=None):
     from .measurements import MeasurementWarning, read_measurements
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MeasurementWarning)
-        measurements = read_measurements(path, robot)
+        measurements = read_measurements(path, robot, units=units)
     for w in caught:
         if issubclass(w.category, MeasurementWarning):
             _warn(str(w.message))
@@ -97,8 +97,11 @@ def run(args):
                   [("measurement file", args.measurements), ("--validate file", args.validate),
                    robot_input(args.robot), ("--bounds file", args.bounds)])
 
-    measurements = _read(args.measurements, robot)
-    held_out = _read(args.validate, robot) if args.validate else None
+    from model.units import units_from_args
+
+    units = units_from_args(args)
+    measurements = _read(args.measurements, robot, units)
+    held_out = _read(args.validate, robot, units) if args.validate else None
 
     result = identify(robot, measurements, options)
     validation = None

@@ -2,9 +2,10 @@
 
 ``config,q1..qN,point,x,y,z[,station]``: one row per measured reference point.
 A defect that makes the data unusable is a :class:`~model.errors.DataFileError`
-naming the file and line; a suspicious but usable value (joints outside their
-limits, joints that look like radians, coordinates that look like metres) is a
-:class:`MeasurementWarning`.
+naming the file and line; values in another unit (joints that look like
+radians, coordinates that look like m, cm or inches) are a
+:class:`~model.errors.UserError` naming the flag that converts them
+(:mod:`model.units`); joints outside their limits are a :class:`MeasurementWarning`.
 """
 
 import csv
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from model.errors import DataFileError, UserError
+from model.units import radians_message
 
 __all__ = ["Measurements", "MeasurementWarning", "measurements_to_csv", "read_measurements",
            "parse_measurements", "check_measurements", "radians_message", "DEFAULT_STATION"]
@@ -102,7 +104,7 @@ def measurements_to_csv(measurements, comment=None):
     return "\n".join(lines) + "\n"
 
 
-def read_measurements(path, robot, *, joint_tolerance=1e-9):
+def read_measurements(path, robot, *, joint_tolerance=1e-9, units=None):
     """Read and validate SPEC's measurement CSV for ``robot``.
 
     Parameters
@@ -112,6 +114,9 @@ def read_measurements(path, robot, *, joint_tolerance=1e-9):
         Gives the joint columns ``q1..qN``, the number of tool points and the limits.
     joint_tolerance : float, [deg or mm]
         Largest difference between the joint values of two rows of one config.
+    units : model.units.InputUnits, optional
+        Units of the file (``--length-unit``, ``--angle-unit``); default mm and
+        deg with the radians check on.
 
     Returns
     -------
@@ -123,12 +128,14 @@ def read_measurements(path, robot, *, joint_tolerance=1e-9):
         Missing file, bad header, NaN or non-numeric cell, unknown point index,
         one config with differing joint values, a point measured twice in one
         config from one station; the message names the file and line.
+    UserError
+        Joints that look like radians (naming ``--angle-unit rad``),
+        coordinates that look like m, cm or inches (naming ``--length-unit``).
 
     Warns
     -----
     MeasurementWarning
-        Joints outside their limits, joints that look like radians, coordinates
-        that look like metres.
+        Joints outside their limits.
     """
     path = Path(path)
     if not path.is_file():
@@ -137,7 +144,7 @@ def read_measurements(path, robot, *, joint_tolerance=1e-9):
         text = path.read_text(encoding="utf-8-sig")  # a spreadsheet export may start with a BOM
     except (OSError, UnicodeDecodeError) as e:
         raise DataFileError(path, f"cannot be read ({e})") from e
-    return parse_measurements(text, robot, source=str(path), joint_tolerance=joint_tolerance)
+    return parse_measurements(text, robot, source=str(path), joint_tolerance=joint_tolerance, units=units)
 
 
 def _cells(line):
@@ -155,7 +162,7 @@ def _finite(source, line, column, cell, what):
     return v
 
 
-def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9):
+def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9, units=None):
     """Parse and validate measurement CSV ``text`` (see :func:`read_measurements`)."""
     n_joints = robot.n_joints
     joint_columns = [f"q{k}" for k in range(1, n_joints + 1)]
@@ -247,19 +254,33 @@ def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9):
         rows_line.append(line)
     if not rows_xyz:
         raise DataFileError(source, "the file has a header but no measurement rows")
+    from model.units import InputUnits
+
+    units = InputUnits() if units is None else units
     measurements = Measurements(
         config_ids=tuple(config_ids),
-        q=np.array(config_q, dtype=float).reshape(-1, n_joints),
+        q=units.joints_to_spec(np.array(config_q, dtype=float).reshape(-1, n_joints), robot),
         station_ids=tuple(station_ids),
         config=np.array(rows_config, dtype=int),
         point=np.array(rows_point, dtype=int),
         station=np.array(rows_station, dtype=int),
-        xyz=np.array(rows_xyz, dtype=float).reshape(-1, 3),
+        xyz=units.lengths_to_spec(np.array(rows_xyz, dtype=float).reshape(-1, 3)),
         source=source,
         has_station_column=has_station,
     )
+    units.check_radians(measurements.q, robot, source)
+    _check_length_unit(measurements, robot)
     _warn_suspicious(measurements, robot, config_line)
     return measurements
+
+
+def _check_length_unit(m, robot):
+    """A :class:`UserError` naming ``--length-unit`` when the coordinates look like m, cm or inches."""
+    from .plausibility import data_length_scale, scale_problem
+
+    problem = scale_problem(data_length_scale(m, robot))
+    if problem and "--length-unit" in problem:
+        raise UserError(f"{m.source}: {problem}")
 
 
 def check_measurements(measurements, robot):
@@ -293,38 +314,8 @@ def check_measurements(measurements, robot):
         raise UserError(f"{src}: station index out of range")
 
 
-def radians_message(q, robot, source):
-    r"""The "looks like radians" warning text for joint values ``q``, or None.
-
-    Joint values look like radians when there are at least two rows and every
-    revolute joint value lies within :math:`\pm 2\pi` (not all zero).
-
-    Parameters
-    ----------
-    q : array, shape (K, n_joints), [deg or mm]
-        Joint values as given (measurements, plan poses, targets).
-    robot : Robot
-        Gives the joint types (prismatic joints are in mm and not looked at).
-    source : str
-        File name, for the message.
-
-    Returns
-    -------
-    str or None
-    """
-    q = np.asarray(q, dtype=float)
-    revolute = [k for k, t in enumerate(robot.joint_types) if t == "revolute"]
-    if not revolute or q.ndim != 2 or q.shape[0] < 2:
-        return None
-    qr = np.abs(q[:, revolute])
-    if 0.0 < qr.max() <= 2.0 * np.pi + 1e-9:
-        return (f"{source}: every revolute joint value lies within +-2 pi ({qr.max():.3g}): they look "
-                "like radians, but joint values must be in degrees")
-    return None
-
-
-def _warn_suspicious(m, robot, config_line, metre_ratio=0.02):
-    """Warnings for joints outside limits, radian-looking joints, metre-looking coordinates."""
+def _warn_suspicious(m, robot, config_line):
+    """A warning for joints outside their limits (the robot may really have been there)."""
     src = m.source
     lim = robot.joint_limits
     outside = (m.q < lim[:, 0] - 1e-9) | (m.q > lim[:, 1] + 1e-9)
@@ -336,24 +327,4 @@ def _warn_suspicious(m, robot, config_line, metre_ratio=0.02):
         warnings.warn(f"{src}:{config_line[c]}: config {m.config_ids[c]!r} has q{k + 1} = {m.q[c, k]:g} "
                       f"outside its limits [{lim[k, 0]:g}, {lim[k, 1]:g}]{more}", MeasurementWarning,
                       stacklevel=3)
-    radians = radians_message(m.q, robot, src)
-    if radians:
-        warnings.warn(radians, MeasurementWarning, stacklevel=3)
-    # Spread of the measured points (per station, about its centroid) against the nominal model's.
-    nominal = robot.positions(m.q)[m.config, m.point - 1]
-    spread_measured, spread_nominal = [], []
-    for s in range(len(m.station_ids)):
-        rows = m.station == s
-        if rows.sum() < 2:
-            continue
-        spread_measured.append(np.sum((m.xyz[rows] - m.xyz[rows].mean(axis=0)) ** 2))
-        spread_nominal.append(np.sum((nominal[rows] - nominal[rows].mean(axis=0)) ** 2))
-    if spread_nominal and sum(spread_nominal) > 0:
-        ratio = math.sqrt(sum(spread_measured) / sum(spread_nominal))
-        if ratio < metre_ratio:
-            warnings.warn(f"{src}: the measured points spread {ratio:.2g} times as far as the robot model "
-                          "predicts: the coordinates look like metres, but they must be in mm",
-                          MeasurementWarning, stacklevel=3)
-        elif ratio > 1.0 / metre_ratio:
-            warnings.warn(f"{src}: the measured points spread {ratio:.3g} times as far as the robot model "
-                          "predicts: the coordinates must be in mm", MeasurementWarning, stacklevel=3)
+

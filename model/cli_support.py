@@ -12,7 +12,7 @@ from pathlib import Path
 from .errors import UserError
 
 __all__ = ["OneLineArgumentParser", "run_command", "write_text_atomic", "write_bytes_atomic", "write_files_atomic", "check_outputs",
-           "robot_input",            "parse_names", "parse_joint_values"]
+           "robot_input", "parse_test_poses",            "parse_names", "parse_joint_values"]
 
 
 class OneLineArgumentParser(argparse.ArgumentParser):
@@ -244,6 +244,20 @@ def check_outputs(outputs, inputs=()):
 def parse_names(text):
     """``a,b,c`` -> tuple of names (empty string -> empty tuple)."""
     return tuple(n.strip() for n in text.split(",") if n.strip())
+
+
+def parse_test_poses(texts, robot, units=None):
+    """``--test-pose`` values (repeatable) -> array (K, n_joints) [deg or mm], converted from the
+    ``--angle-unit`` / ``--length-unit`` given and checked for radians first (a test pose in radians
+    would otherwise be answered "near a singularity" or "outside the box")."""
+    import numpy as np
+
+    from .units import InputUnits
+
+    units = InputUnits() if units is None else units
+    q = units.joints_to_spec(np.array([parse_joint_values(t, robot.n_joints) for t in texts]), robot)
+    units.check_radians(q, robot, "--test-pose " + " ".join(texts))
+    return q
 
 
 def parse_joint_values(text, n_joints=None, what="--test-pose"):

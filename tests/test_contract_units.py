@@ -1,5 +1,6 @@
 """Contract audit, SPEC Units: mm and deg. A measurement file in metres, or with joints in radians,
-is warned about on stderr (issue 3), naming the file, instead of a silently wrong answer."""
+is an error (SPEC v2, issue 13) naming the file and the flag that converts it; with the flag the
+file is converted on reading and gives the mm/deg file's calibration."""
 
 import math
 import tomllib
@@ -50,17 +51,34 @@ def test_millimetres_and_degrees_give_no_unit_warning(meas, tmp_path, capsys):
     assert not [w for w in _warnings(err) if "metre" in w or "radian" in w], err
 
 
-def test_coordinates_in_metres_are_warned_about(meas, tmp_path, capsys):
-    path = _rewrite(meas, tmp_path / "in_metres.csv", ["x", "y", "z"], lambda v: v / 1000.0)
+def _parameters(path):
+    import json
+
+    return {p["name"]: p["deviation"] for p in json.loads(path.read_text())["parameters"]}
+
+
+@pytest.mark.parametrize("unit,per_mm", [("m", 1e-3), ("cm", 0.1), ("in", 1 / 25.4)])
+def test_coordinates_in_another_unit_are_an_error_naming_the_flag_that_converts_them(meas, tmp_path, capsys,
+                                                                                     unit, per_mm):
+    path = _rewrite(meas, tmp_path / f"in_{unit}.csv", ["x", "y", "z"], lambda v: v * per_mm)
     status, _, err = run_cli(identify_main, [path, "-o", tmp_path / "r.json"], capsys)
-    warned = [w for w in _warnings(err) if "metre" in w]
-    assert len(warned) == 1 and "in_metres.csv" in warned[0] and "mm" in warned[0], err
-    assert "Traceback" not in err
+    assert status == 2 and len(err.splitlines()) == 1, err
+    assert f"in_{unit}.csv" in err and f"--length-unit {unit}" in err
+    assert not (tmp_path / "r.json").exists()
+    status, _, err = run_cli(identify_main, [path, "--length-unit", unit, "-o", tmp_path / "r.json"], capsys)
+    assert status == 0, err
+    assert run_cli(identify_main, [meas, "-o", tmp_path / "ref.json"], capsys)[0] == 0
+    got, ref = _parameters(tmp_path / "r.json"), _parameters(tmp_path / "ref.json")
+    # The converted file holds the same numbers up to the CSV's 17 significant digits.
+    assert got == pytest.approx(ref, abs=1e-6)
 
 
-def test_joints_in_radians_are_warned_about(meas, tmp_path, capsys):
+def test_joints_in_radians_are_an_error_naming_angle_unit_rad(meas, tmp_path, capsys):
     path = _rewrite(meas, tmp_path / "in_radians.csv", [f"q{k}" for k in range(1, 7)], math.radians)
     status, _, err = run_cli(identify_main, [path, "-o", tmp_path / "r.json"], capsys)
-    warned = [w for w in _warnings(err) if "radian" in w]
-    assert len(warned) == 1 and "in_radians.csv" in warned[0] and "degree" in warned[0], err
-    assert "Traceback" not in err
+    assert status == 2 and len(err.splitlines()) == 1, err
+    assert "in_radians.csv" in err and "--angle-unit rad" in err
+    status, _, err = run_cli(identify_main, [path, "--angle-unit", "rad", "-o", tmp_path / "r.json"], capsys)
+    assert status == 0, err
+    assert run_cli(identify_main, [meas, "-o", tmp_path / "ref.json"], capsys)[0] == 0
+    assert _parameters(tmp_path / "r.json") == pytest.approx(_parameters(tmp_path / "ref.json"), abs=1e-6)

@@ -142,7 +142,7 @@ def test_design_and_evaluate_reject_a_test_pose_alike(tmp_path, capsys):
     assert err.strip() == f"python -m doe design: {message}"
 
 
-def test_candidates_file_in_radians_is_warned(tmp_path, capsys):
+def test_candidates_file_in_radians_is_an_error_naming_angle_unit_rad(tmp_path, capsys):
     rng = np.random.default_rng(4)
     q = rng.uniform(-3.1, 3.1, (40, 2))                  # radians, within the limits in deg
     cand = tmp_path / "cand_rad.csv"
@@ -151,11 +151,16 @@ def test_candidates_file_in_radians_is_warned(tmp_path, capsys):
     plan, report = outputs(tmp_path)
     status = main(argv + ["--candidates-file", str(cand), "-o", str(plan), "--report", str(report)])
     err = capsys.readouterr().err
-    assert status == 0 and plan.exists() and report.exists()
+    assert status == 2 and not plan.exists() and not report.exists()
     lines = err.splitlines()
-    assert len(lines) == 1 and re.fullmatch(rf"python -m doe design: warning: {re.escape(str(cand))}: every "
-                                            r"revolute joint value lies within \+-2 pi \([0-9.]+\): they look "
-                                            r"like radians, but joint values must be in degrees", lines[0]), err
+    assert len(lines) == 1 and re.fullmatch(rf"python -m doe design: error: {re.escape(str(cand))}: every "
+                                            r"revolute joint value lies within \+-2 pi \(largest [0-9.]+\): they "
+                                            r"look like radians; give --angle-unit rad .*", lines[0]), err
+    # With the flag they are converted on reading (the flag covers --test-pose too).
+    argv_rad = [a if a != "--test-pose=-45,20" else "--test-pose=-0.785398,0.349066" for a in argv]
+    status = main(argv_rad + ["--candidates-file", str(cand), "--angle-unit", "rad", "-o", str(plan),
+                              "--report", str(report)])
+    assert status == 0 and capsys.readouterr().err == ""
     # The same poses in degrees are not warned about.
     deg = tmp_path / "cand_deg.csv"
     deg.write_text("q1,q2\n" + "\n".join(f"{a:.6f},{b:.6f}" for a, b in np.degrees(q)) + "\n")

@@ -128,20 +128,30 @@ def test_joints_outside_limits_warn_with_line(tmp_path, kr270):
         read_measurements(path, kr270)
 
 
-def test_radian_joints_warn(tmp_path, kr270):
+def test_radian_joints_are_an_error_unless_the_angle_unit_says_so(tmp_path, kr270):
+    from model.units import InputUnits
+
     m, _ = simulate_measurements(kr270, np.random.default_rng(2), n_configs=5)
     radians = type(m)(m.config_ids, np.radians(m.q), m.station_ids, m.config, m.point, m.station, m.xyz)
     path = _file(tmp_path, measurements_to_csv(radians))
-    with pytest.warns(MeasurementWarning, match=r"look like radians"):
+    with pytest.raises(UserError, match=r"look like radians; give --angle-unit rad"):
         read_measurements(path, kr270)
+    converted = read_measurements(path, kr270, units=InputUnits(angle="rad"))
+    np.testing.assert_allclose(converted.q, m.q, rtol=1e-12)
+    # An explicit --angle-unit deg turns the check off (small angles can be legitimate).
+    np.testing.assert_allclose(read_measurements(path, kr270, units=InputUnits(angle="deg")).q, radians.q)
 
 
-def test_metre_coordinates_warn(tmp_path, kr270):
+def test_metre_coordinates_are_an_error_naming_length_unit_m(tmp_path, kr270):
+    from model.units import InputUnits
+
     m, _ = simulate_measurements(kr270, np.random.default_rng(3), n_configs=5)
     metres = type(m)(m.config_ids, m.q, m.station_ids, m.config, m.point, m.station, m.xyz / 1000.0)
     path = _file(tmp_path, measurements_to_csv(metres))
-    with pytest.warns(MeasurementWarning, match=r"look like metres"):
+    with pytest.raises(UserError, match=r"look like metres, give --length-unit m"):
         read_measurements(path, kr270)
+    converted = read_measurements(path, kr270, units=InputUnits(length="m"))
+    np.testing.assert_allclose(converted.xyz, m.xyz, atol=1e-3)  # the CSV's 6 decimals of a metre
 
 
 def test_in_memory_measurements_are_checked_against_the_robot(kr270):

@@ -289,7 +289,7 @@ def test_the_strict_reader_takes_results_and_truths_and_every_parameter_order(tm
         truth.deviations[kr270.parameter_index("px2")], abs=1e-12)
 
 
-def test_targets_with_a_bom_are_read_and_radian_targets_warn(tmp_path, kr270, capsys):
+def test_targets_with_a_bom_are_read_and_radian_targets_are_an_error(tmp_path, kr270, capsys):
     truth, result = _write_result(tmp_path, kr270)
     targets = tmp_path / "targets.csv"
     targets.write_text("q1,q2,q3,q4,q5,q6\n" + "".join(",".join(str(v) for v in q) + "\n" for q in TARGETS),
@@ -300,13 +300,21 @@ def test_targets_with_a_bom_are_read_and_radian_targets_warn(tmp_path, kr270, ca
     assert "warning" not in capsys.readouterr().err
     q = np.array([[float(v) for v in line.split(",")[:6]] for line in out.read_text().splitlines()[1:]])
     np.testing.assert_allclose(_tcp(truth.true_robot(), q), _tcp(kr270, TARGETS), atol=1e-5)
-    # The same targets in radians: compensated as given (they are legal joints), with a warning line.
-    radians = np.radians(TARGETS[:2])
-    targets.write_text("q1,q2,q3,q4,q5,q6\n" + "".join(",".join(str(v) for v in q) + "\n" for q in radians))
-    identify_main(["compensate", str(targets), "--result", str(result), "-o", str(out)])
-    warn = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
-    assert len(warn) == 1 and warn[0].startswith("python -m identify compensate: warning: ")
-    assert str(targets) in warn[0] and "radians" in warn[0]
+    # The same targets in radians (also a single row): an error naming the flag; with the flag they
+    # are converted on reading and the corrected joints are written back in radians.
+    for rows in (TARGETS[:2], TARGETS[:1]):
+        radians = np.radians(rows)
+        targets.write_text("q1,q2,q3,q4,q5,q6\n" + "".join(",".join(str(v) for v in q) + "\n" for q in radians))
+        out.unlink(missing_ok=True)
+        assert identify_main(["compensate", str(targets), "--result", str(result), "-o", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert len(err.splitlines()) == 1 and str(targets) in err and "--angle-unit rad" in err, err
+        assert not out.exists()
+        assert identify_main(["compensate", str(targets), "--result", str(result), "-o", str(out),
+                              "--angle-unit", "rad"]) == 0
+        capsys.readouterr()
+        q = np.array([[float(v) for v in line.split(",")[:6]] for line in out.read_text().splitlines()[1:]])
+        np.testing.assert_allclose(_tcp(truth.true_robot(), np.degrees(q)), _tcp(kr270, rows), atol=1e-5)
 
 
 def test_correction_across_plus_minus_180_deg_wraps_instead_of_failing(kr270):

@@ -255,14 +255,22 @@ def test_cli_a_failing_truth_write_removes_the_measurement_file_it_created(tmp_p
     assert sorted(p.name for p in tmp_path.iterdir()) == ["meas.csv", "plan.csv", "t.json"]
 
 
-def test_cli_plan_in_radians_warns_on_stderr_and_still_simulates(tmp_path, capsys):
+def test_cli_plan_in_radians_is_an_error_and_converted_with_angle_unit_rad(tmp_path, capsys):
     plan_path = tmp_path / "plan.csv"
     plan_path.write_text(plan_to_csv(Plan(np.radians(KR_PLAN.q), KR_PLAN.repeats)))
     out = tmp_path / "meas.csv"
-    assert doe_main(["simulate", str(plan_path), "-o", str(out)]) == 0
-    warn = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
-    assert len(warn) == 1 and warn[0].startswith("python -m doe simulate: warning: ")
-    assert str(plan_path) in warn[0] and "radians" in warn[0] and out.exists()
+    assert doe_main(["simulate", str(plan_path), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and str(plan_path) in err and "--angle-unit rad" in err and not out.exists()
+    assert doe_main(["simulate", str(plan_path), "-o", str(out), "--angle-unit", "rad"]) == 0
+    capsys.readouterr()
+    converted = tmp_path / "deg.csv"
+    plan_path.write_text(plan_to_csv(KR_PLAN))
+    assert doe_main(["simulate", str(plan_path), "-o", str(converted)]) == 0
+    joints = lambda p: np.array([[float(v) for v in ln.split(",")[1:7]] for ln in p.read_text().splitlines()
+                                 if not ln.startswith(("#", "config"))])  # noqa: E731
+    # The same poses, to the plan file's 6 decimals of a radian (6e-5 deg).
+    np.testing.assert_allclose(joints(out), joints(converted), atol=6e-5)
     # Degrees (the same plan): no warning.
     plan_path.write_text(plan_to_csv(KR_PLAN))
     assert doe_main(["simulate", str(plan_path), "-o", str(out)]) == 0
