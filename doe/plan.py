@@ -75,6 +75,13 @@ class Plan:
         return np.repeat(self.q, self.repeats, axis=0)
 
 
+def _station_key(sid):
+    return (0, int(sid[1:])) if sid[:1] == "S" and sid[1:].isdigit() else (1, sid)
+
+
+TRACKER_COLUMNS = ["station", "tracker_x", "tracker_y", "tracker_z", "points"]
+
+
 def read_plan(path, robot, units=None):
     """Read and validate a plan CSV for ``robot`` (joint count; limits are the caller's business).
 

@@ -212,13 +212,13 @@ def test_unidentifiable_plan_error_counts_equations_and_lists_the_unknowns():
         evaluate(robot, plan, source="few.csv")
 
 
-def test_cli_plan_in_radians_warns(tmp_path, capsys):
+def test_cli_plan_in_radians_is_an_error_naming_angle_unit_rad(tmp_path, capsys):
     plan = tmp_path / "plan.csv"
     plan.write_text(plan_to_csv(Plan(np.radians(KR_PLAN.q), KR_PLAN.repeats)))
-    assert doe_main(["evaluate", str(plan)]) == 0
-    warn = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
-    assert len(warn) == 1 and warn[0].startswith("python -m doe evaluate: warning: ")
-    assert str(plan) in warn[0] and "radians" in warn[0]
+    assert doe_main(["evaluate", str(plan)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and err.startswith("python -m doe evaluate: error: ")
+    assert str(plan) in err and "--angle-unit rad" in err
 
 
 def test_monte_carlo_warnings_flag_failures_and_a_prediction_outside_the_interval():
