@@ -262,6 +262,11 @@ class Criterion:
         candidates that choose what the certificate depends on, for E). L and D: itself."""
         return self
 
+    def relative_efficiency(self, value, best):
+        r"""Efficiency of a design of value ``value`` against one of value ``best``:
+        :math:`\Phi_{best}/\Phi` (test-pose, A, E; D overrides), at most 1."""
+        return min(1.0, best / value) if value > 0 and np.isfinite(value) else 0.0
+
     def tolerated_value(self, best, tolerance):
         r"""Largest value whose efficiency against a design of value ``best`` is ``1 - tolerance``:
         :math:`\Phi_{best}/(1 - \epsilon)` (test-pose, A, E; D overrides)."""
@@ -414,6 +419,10 @@ class DCriterion(Criterion):
 
     def spec_value(self, M):
         return self.value(M) + self.log_scale
+
+    def relative_efficiency(self, value, best):
+        r"""D-efficiency :math:`\exp((\Phi_{best} - \Phi)/p)`, at most 1."""
+        return min(1.0, float(np.exp((best - value) / self.p))) if np.isfinite(value) else 0.0
 
     def tolerated_value(self, best, tolerance):
         r"""D-efficiency :math:`\exp((\Phi_{best} - \Phi)/p) = 1 - \epsilon` solved for :math:`\Phi`."""

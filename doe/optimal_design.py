@@ -198,6 +198,17 @@ class DesignSpace:
         return self.q.shape[0]
 
     @property
+    def prior(self):
+        """Geometries of the deviation prior the refined plans' predictions must hold at
+        (:class:`doe.robustness.PriorGeometries`, drawn once)."""
+        if getattr(self, "_prior", None) is None:
+            from .robustness import PriorGeometries
+
+            held = set(self.robot.parameter_names) - set(self.unknowns.parameter_names)
+            self._prior = PriorGeometries(self.robot, fix=held)
+        return self._prior
+
+    @property
     def F(self):
         """Column-scaled rows of every candidate (K, rows, n_x), when they are held in memory."""
         return self.rows.F
@@ -316,7 +327,7 @@ class DesignSpace:
                 if self.station is not None:
                     kw = {"station": self.station[ex.indices], "visible": self.visible[ex.indices]}
                 rp = refine_poses(self.robot, self.unknowns, q, ex.repeats, crit, self.scale,
-                                  feasibility=self.feasibility, **kw)
+                                  feasibility=self.feasibility, prior=self.prior, **kw)
                 if rp.accepted:
                     q, value, refined = rp.q, rp.value, True
             if best is None or value < best[0]:

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .criteria import condition_number
 from .information import measurement_rows
+from .robustness import ROBUST_EFFICIENCY, PriorGeometries, prior_efficiency
 
 __all__ = ["RefinedPoses", "refine_poses", "refine_group", "plan_value_and_gradient"]
 
@@ -133,11 +133,14 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, group_size=24
     RefinedPoses
     """
     q = robot.check_joints(q).copy()
+    q0_all = q.copy()
     r = np.asarray(repeats, dtype=float)
     m = q.shape[0]
     if m <= group_size:
         return refine_group(robot, unknowns, q, r, criterion, scale, **options)
     station, visible = options.pop("station", None), options.pop("visible", None)
+    prior = options.pop("prior", None)
+    robust_efficiency = options.pop("robust_efficiency", ROBUST_EFFICIENCY)
     feasibility = options.get("feasibility")
     tracked = feasibility is not None and feasibility.has_trackers
     if tracked:
@@ -159,7 +162,7 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, group_size=24
         fixed = total - A[g].sum(axis=0)
         _, kw = rows_of(g, q[g])
         rp = refine_group(robot, unknowns, q[g], r[g], criterion, scale, fixed_information=fixed, **kw,
-                          **options)
+                          prior=False, **options)
         iterations += rp.iterations
         if rp.accepted:
             q[g] = rp.q
@@ -169,16 +172,26 @@ def refine_poses(robot, unknowns, q, repeats, criterion, scale, *, group_size=24
             accepted = True
         messages.append(rp.message)
     value = float(criterion.value(total))
+    if accepted and value < start_value and prior is not False:
+        # The groups were refined without the prior test (it needs the whole plan): test it now.
+        prior = PriorGeometries(robot) if prior is None else prior
+        kw = {"station": station, "visible": visible} if tracked else {}
+        q_start = robot.check_joints(q0_all)
+        limit = min(robust_efficiency, prior_efficiency(prior, unknowns, q_start, r, criterion, scale, **kw))
+        if prior_efficiency(prior, unknowns, q, r, criterion, scale, **kw) < limit:
+            return RefinedPoses(q_start, start_value, start_value, False, iterations,
+                                "refined groups of poses whose prediction does not hold at the prior")
     if accepted and value < start_value:
         return RefinedPoses(q, value, start_value, True, iterations,
                             f"{n_groups} groups of poses: " + "; ".join(messages))
-    return RefinedPoses(robot.check_joints(q), start_value, start_value, False, iterations,
+    return RefinedPoses(q0_all, start_value, start_value, False, iterations,
                         "no feasible improvement in any group")
 
 
 def refine_group(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, max_iterations=150,
-                 ftol=1e-10, box_margin=1e-6, variable_scale=None, max_condition=1e5, feasibility=None,
-                 station=None, visible=None, fixed_information=None):
+                 ftol=1e-10, box_margin=1e-6, variable_scale=None, prior=None,
+                 robust_efficiency=ROBUST_EFFICIENCY, feasibility=None, station=None, visible=None,
+                 fixed_information=None):
     """Refine the poses together under joint-limit and work-cell constraints.
 
     Parameters
@@ -203,13 +216,18 @@ def refine_group(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         The optimiser works on ``q / variable_scale``; default one radian
         (57.3 deg) for revolute joints and 100 mm for prismatic ones, which
         keeps the quasi-Newton start well scaled.
-    max_condition : float
-        Largest condition number (unit-diagonal scaling) of M a refined plan may
-        have, or the start's if that is larger. The test-pose criterion alone
-        rewards plans that leave directions unseen from the test pose barely
-        determined; their rho0 holds only at the nominal geometry (seen: a 6-pose
-        kr270 plan with condition 1e9 predicted 3.5 um and gave 43 um in Monte
-        Carlo with 0.5 mm deviations), so such points are not accepted.
+    prior : doe.robustness.PriorGeometries or False, optional
+        Geometries drawn from the deviation prior (default 8, seed 0). A refined plan is
+        accepted only when its criterion holds there: efficiency at every drawn geometry
+        against its nominal value of at least ``robust_efficiency`` (or the start's, if
+        lower), :func:`doe.robustness.prior_efficiency`. The test-pose criterion alone
+        rewards plans that leave directions unseen from the test pose barely determined;
+        their rho0 holds only at the nominal geometry (seen: a 6-pose kr270 plan predicted
+        3.5 um and gave 43 um in Monte Carlo with 0.5 mm deviations). Among the improving
+        feasible points the optimiser evaluated, the best that passes is kept. ``False``:
+        no test (with ``fixed_information`` the caller tests the whole plan).
+    robust_efficiency : float
+        See ``prior``; 1/1.02^2: rho0 within 2% of its prediction at every drawn geometry.
     feasibility : doe.feasibility.Feasibility, optional
         Margins, keep-out boxes and trackers (default: the joint limits and the
         work-cell box alone).
@@ -264,10 +282,19 @@ def refine_group(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         return bool(np.all(feasible_poses(qq)))
 
     start_value = value_of(q0)
-    condition_limit = max(max_condition, condition_number(information_of(rows(q0))))
+    if prior is None:
+        prior = PriorGeometries(robot)
+    improving = []                       # (value, poses) of feasible improving points, tested at the end
 
-    def well_conditioned(qq):
-        return condition_number(information_of(rows(qq))) <= condition_limit
+    def robust_best():
+        """The best improving point whose prediction holds at the prior geometries (or None)."""
+        if not prior:
+            return min(improving, key=lambda t: t[0]) if improving else None
+        limit = min(robust_efficiency, prior_efficiency(prior, unknowns, q0, r, criterion, scale, **rows_kw))
+        for v, qq in sorted(improving, key=lambda t: t[0])[:12]:
+            if prior_efficiency(prior, unknowns, qq, r, criterion, scale, **rows_kw) >= limit:
+                return v, qq
+        return None
     if not np.isfinite(start_value):
         return RefinedPoses(q0, start_value, start_value, False, 0, "singular start")
     if variable_scale is None:
@@ -286,8 +313,9 @@ def refine_group(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         if v < best["value"]:
             # x * vs can overshoot a limit by rounding (1e-13 deg): check and store the clipped poses.
             qc = np.clip(qq, lim[:, 0], lim[:, 1])
-            if feasible(qc) and well_conditioned(qc):
-                best["value"], best["q"] = v, qc
+            if feasible(qc):
+                best["value"] = v
+                improving.append((v, qc))
         return f, df.ravel() * vs
 
     bounds = list(zip(np.tile(lim[:, 0], m) / vs, np.tile(lim[:, 1], m) / vs))
@@ -330,14 +358,15 @@ def refine_group(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
         if not np.any(bad):
             break
         q_end[bad] = q0[bad] + t * (q_opt[bad] - q0[bad])
-    if feasible(q_end) and well_conditioned(q_end):
+    if feasible(q_end):
         v_end = value_of(q_end)
-        if np.isfinite(v_end) and v_end < best["value"]:
-            best["value"], best["q"] = v_end, q_end
-    if best["value"] < start_value:
-        return RefinedPoses(best["q"], best["value"], start_value, True, int(res.nit), str(res.message))
-    return RefinedPoses(q0, start_value, start_value, False, int(res.nit),
-                        f"no feasible improvement ({res.message})")
+        if np.isfinite(v_end) and v_end < start_value:
+            improving.append((v_end, q_end))
+    chosen = robust_best()
+    if chosen is not None and chosen[0] < start_value:
+        return RefinedPoses(chosen[1], chosen[0], start_value, True, int(res.nit), str(res.message))
+    what = "no feasible improvement" if not improving else "no improvement whose prediction holds at the prior"
+    return RefinedPoses(q0, start_value, start_value, False, int(res.nit), f"{what} ({res.message})")
 
 
 def _clearance_constraint(feasibility, m, nj, vs, station, visible, margin, step=1e-4):

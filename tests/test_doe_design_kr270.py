@@ -132,8 +132,9 @@ def test_tradeoff_for_18_measurements(default_design):
     assert np.all(np.isfinite(rho))
     # Section 6.3: repeating a few optimal poses costs little once m is well above its minimum
     # (5 here, for 33 unknowns): within 10 % from m = 9. m = 6 once showed 3.54 um (within 6 %),
-    # but that plan's M had condition 1e9 and its Monte-Carlo rho0 was 43 um; well-conditioned
-    # plans (refinement capped at condition 1e5) give about 4.1 um there, confirmed by Monte Carlo.
+    # but that plan's M had condition 1e9 and its Monte-Carlo rho0 was 43 um; plans whose
+    # prediction holds at the deviation prior (doe.robustness) give about 4 um there, confirmed
+    # by Monte Carlo.
     assert np.all(rho[2:] <= 1.10 * default_design.rho0)
     assert rho[1] <= 1.30 * default_design.rho0
     assert rho[0] > rho[-1]

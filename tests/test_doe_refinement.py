@@ -82,21 +82,22 @@ def test_refinement_keeps_an_optimal_start():
     assert rp.accepted or np.array_equal(rp.q, q)
 
 
-def test_refined_plan_keeps_m_well_conditioned_and_its_rho0_holds_in_monte_carlo():
+def test_refined_plan_keeps_its_prediction_at_the_prior_and_in_monte_carlo():
     # The test-pose criterion alone let refinement reach plans with condition 1e9 whose rho0
-    # (3.5 um predicted) was 43 um in Monte Carlo; refinement is capped at condition 1e5.
+    # (3.5 um predicted) was 43 um in Monte Carlo; refinement now accepts only plans whose
+    # criterion holds at geometries drawn from the deviation prior (doe.robustness; this
+    # replaced a cap of condition 1e5), checked here by an independent Monte Carlo.
     import doe
-    from doe.criteria import condition_number
     from doe.evaluate import evaluate
-    from doe.information import measurement_rows, plan_information
+    from doe.robustness import ROBUST_EFFICIENCY, prior_efficiency
     from model import load_robot
-    from model.unknowns import Unknowns
 
     robot = load_robot("kr270")
     r = doe.design(robot, measurements=18, poses=6, candidates=3000, random_plans=5)
-    unknowns = Unknowns.build(robot)
-    M = plan_information(measurement_rows(robot, r.plan.q, unknowns), r.plan.repeats)
-    assert condition_number(M) <= 1e5 * 1.001
+    space = r.context
+    e = prior_efficiency(space.prior, space.unknowns, r.plan.q, r.plan.repeats, space.criterion("test-pose"),
+                         space.scale)
+    assert e >= ROBUST_EFFICIENCY
     mc = evaluate(robot, r.plan, test_poses=robot.test_pose[None], sigma=0.01, trials=150, seed=3)
     lo, hi = mc.mc_ci95
     assert lo * 0.9 <= r.rho0 <= hi * 1.1, (r.rho0, mc.mc_ci95)
