@@ -54,28 +54,35 @@ def box_signed_distance(p, lo, hi):
     return np.linalg.norm(np.maximum(e, 0.0), axis=-1) + np.minimum(np.max(e, axis=-1), 0.0)
 
 
-def segment_box_distance(a, b, lo, hi, iterations=60):
+def segment_box_distance(a, b, lo, hi, iterations=50):
     r"""Smallest signed distance [mm] from the segments [a, b] (..., 3) to the box [lo, hi].
 
     .. math:: \min_{t \in [0, 1]} d_B(a + t\,(b - a))
 
-    :math:`d_B` is convex (the box is), so a ternary search on t finds the minimum
-    (interval shrunk to :math:`(2/3)^{60} \approx 3\cdot10^{-11}` of the segment).
+    :math:`d_B` is convex (the box is), so a golden-section search on t finds the
+    minimum (interval shrunk to :math:`0.618^{50} \approx 4\cdot10^{-11}` of the segment);
+    the end points are candidates too.
     """
-    t0 = np.zeros(np.broadcast_shapes(a.shape, b.shape)[:-1])
-    t1 = np.ones_like(t0)
     d = b - a
+    shape = np.broadcast_shapes(a.shape, b.shape)[:-1]
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+
+    def f(t):
+        return box_signed_distance(a + t[..., None] * d, lo, hi)
+
+    t0, t1 = np.zeros(shape), np.ones(shape)
+    x1, x2 = t1 - g * (t1 - t0), t0 + g * (t1 - t0)
+    f1, f2 = f(x1), f(x2)
     for _ in range(iterations):
-        m1 = t0 + (t1 - t0) / 3.0
-        m2 = t1 - (t1 - t0) / 3.0
-        f1 = box_signed_distance(a + m1[..., None] * d, lo, hi)
-        f2 = box_signed_distance(a + m2[..., None] * d, lo, hi)
-        left = f1 <= f2
-        t1 = np.where(left, m2, t1)
-        t0 = np.where(left, t0, m1)
-    t = (t0 + t1) / 2.0
-    return np.minimum(box_signed_distance(a + t[..., None] * d, lo, hi),
-                      np.minimum(box_signed_distance(a, lo, hi), box_signed_distance(b, lo, hi)))
+        left = f1 <= f2                        # the minimum lies in [t0, x2]
+        t1 = np.where(left, x2, t1)
+        t0 = np.where(left, t0, x1)
+        new = np.where(left, t1 - g * (t1 - t0), t0 + g * (t1 - t0))
+        fn = f(new)
+        x2, f2, x1, f1 = (np.where(left, x1, new), np.where(left, f1, fn),
+                          np.where(left, new, x2), np.where(left, fn, f2))
+    best = np.minimum(np.minimum(f1, f2), f((t0 + t1) / 2.0))
+    return np.minimum(best, np.minimum(box_signed_distance(a, lo, hi), box_signed_distance(b, lo, hi)))
 
 
 def segment_segment_distance(p1, q1, p2, q2, eps=1e-12):

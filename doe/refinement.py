@@ -372,12 +372,11 @@ def refine_group(robot, unknowns, q, repeats, criterion, scale, *, step=1e-3, ma
 def _clearance_constraint(feasibility, m, nj, vs, station, visible, margin, step=1e-4):
     r"""SLSQP inequality :math:`g(q) \ge 0` of the keep-out clearances and, with trackers, the
     incidence and line-of-sight margins of the points each pose shows, [m] and [-];
-    Jacobian by forward differences, one evaluation per joint for all poses (pose i's values
-    depend on :math:`q_i` alone)."""
+    Jacobian by forward differences, every pose moved along every joint in one call (pose i's
+    values depend on :math:`q_i` alone)."""
     tracked = feasibility.has_trackers
-    keep = visible if tracked else None
 
-    def per_pose(qq):
+    def per_pose(qq, st, keep):
         parts = []
         geometry = feasibility.geometry(qq)
         if feasibility.keep_out:
@@ -386,25 +385,29 @@ def _clearance_constraint(feasibility, m, nj, vs, station, visible, margin, step
                 c = c[:, 6 * feasibility.robot.n_points:]
             parts.append((c - margin) / 1000.0)
         if tracked:
-            inc = feasibility.incidence_margin(qq, station, geometry)
-            sight = np.minimum(feasibility.sight_clearance(qq, station, geometry), 1e4) / 1000.0
+            inc = feasibility.incidence_margin(qq, st, geometry)
+            sight = np.minimum(feasibility.sight_clearance(qq, st, geometry), 1e4) / 1000.0
             parts.append(np.where(keep, inc - 1e-3, 1.0))
             parts.append(np.where(keep, sight - margin / 1000.0, 1.0))
-        return np.concatenate(parts, axis=1)                 # (m, n_g)
+        return np.concatenate(parts, axis=1)                 # (poses, n_g)
+
+    # The poses, then every pose moved along joint 0, 1, ...: stations and points repeated alike.
+    st_all = None if station is None else np.tile(station, nj + 1)
+    keep_all = None if visible is None else np.tile(visible, (nj + 1, 1))
+    h = step * vs[:nj]
 
     def values(x):
-        return per_pose((x * vs).reshape(m, nj)).ravel()
+        return per_pose((x * vs).reshape(m, nj), station, visible).ravel()
 
     def jacobian(x):
         qq = (x * vs).reshape(m, nj)
-        g0 = per_pose(qq)
-        n_g = g0.shape[1]
+        moved = np.repeat(qq[None], nj + 1, axis=0)          # (nj + 1, m, nj)
+        moved[1 + np.arange(nj), :, np.arange(nj)] += h[:, None]
+        g = per_pose(moved.reshape(-1, nj), st_all, keep_all).reshape(nj + 1, m, -1)
+        dg = (g[1:] - g[0]) / step                           # (nj, m, n_g)
+        n_g = g.shape[2]
         J = np.zeros((m, n_g, m, nj))
-        for k in range(nj):
-            h = step * vs[k]
-            qk = qq.copy()
-            qk[:, k] += h
-            J[np.arange(m), :, np.arange(m), k] = (per_pose(qk) - g0) / step
+        J[np.arange(m), :, np.arange(m), :] = dg.transpose(1, 2, 0)
         return J.reshape(m * n_g, m * nj)
 
     return {"type": "ineq", "fun": values, "jac": jacobian}
