@@ -39,6 +39,8 @@ def get_argument_parser():
                    help="probability that a clean data set has any flag (default 0.01)")
     p.add_argument("--exclude", default="", metavar="CONFIG[:POINT],...",
                    help="leave out these configs (or one point of a config)")
+    p.add_argument("--cv", type=int, default=None, metavar="K",
+                   help="K-fold cross-validation by pose: held-out distance RMS and max (mm)")
     return p
 
 

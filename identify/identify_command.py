@@ -74,12 +74,26 @@ def _provenance(args):
     return provenance(PROG, getattr(args, "argv", []), inputs)
 
 
+def _cross_validation(robot, measurements, result, options, k):
+    """``--cv K`` on the rows the fit kept (gross errors and --exclude rows out, no new search)."""
+    from .cross_validation import cross_validate
+
+    search = result.outlier_search
+    kept = measurements
+    if search is not None:
+        dropped = search.user_rows | (search.outlier_rows if options.outliers == "exclude" else False)
+        kept = measurements.select(~dropped)
+    return cross_validate(robot, kept, k, options.replace(outliers="off"))
+
+
 def run(args):
     """Run the identification command; user errors raise :class:`UserError` (exit 2)."""
     from .identification import identify
 
     robot = load_robot(args.robot)
     options = identify_options(args, robot)
+    if args.cv is not None and args.cv < 2:
+        raise UserError(f"--cv {args.cv}: expected a number of folds >= 2 (5 or 10 are usual)")
     if args.plots:
         from .plots import require_matplotlib
 
@@ -104,6 +118,8 @@ def run(args):
     held_out = _read(args.validate, robot, units) if args.validate else None
 
     result = identify(robot, measurements, options)
+    if args.cv:
+        result.cross_validation = _cross_validation(robot, measurements, result, options, args.cv)
     validation = None
     if held_out is not None:
         from .validation import validation_residuals

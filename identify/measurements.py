@@ -54,6 +54,9 @@ class Measurements:
         File name (or ``<memory>``), for messages.
     has_station_column : bool
         Whether the CSV had a ``station`` column.
+    pose_ids : tuple of str or None, length n_configs
+        The optional ``pose`` column: configs sharing a value are repeats of one
+        pose (:mod:`identify.cross_validation` keeps them in one fold).
     """
 
     config_ids: tuple
@@ -65,6 +68,7 @@ class Measurements:
     xyz: np.ndarray
     source: str = "<memory>"
     has_station_column: bool = False
+    pose_ids: tuple | None = None
 
     @property
     def n_configs(self):
@@ -79,7 +83,8 @@ class Measurements:
         rows = np.asarray(rows)
         rows = np.flatnonzero(rows) if rows.dtype == bool else rows.astype(int)
         return Measurements(self.config_ids, self.q, self.station_ids, self.config[rows], self.point[rows],
-                            self.station[rows], self.xyz[rows], self.source, self.has_station_column)
+                            self.station[rows], self.xyz[rows], self.source, self.has_station_column,
+                            self.pose_ids)
 
 
 def measurements_to_csv(measurements, comment=None):
@@ -90,6 +95,8 @@ def measurements_to_csv(measurements, comment=None):
     header = ["config"] + [f"q{k}" for k in range(1, n_joints + 1)] + ["point", "x", "y", "z"]
     if with_station:
         header.append("station")
+    if m.pose_ids is not None:
+        header.append("pose")
     lines = []
     if comment:
         lines += [f"# {line}" for line in comment.splitlines()]
@@ -100,6 +107,8 @@ def measurements_to_csv(measurements, comment=None):
         cells += [f"{v:.6f}" for v in m.xyz[r]]
         if with_station:
             cells.append(m.station_ids[m.station[r]])
+        if m.pose_ids is not None:
+            cells.append(m.pose_ids[c])
         lines.append(",".join(cells))
     return "\n".join(lines) + "\n"
 
@@ -167,7 +176,7 @@ def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9, 
     n_joints = robot.n_joints
     joint_columns = [f"q{k}" for k in range(1, n_joints + 1)]
     required = ["config"] + joint_columns + ["point", "x", "y", "z"]
-    expected_text = ",".join(required) + "[,station]"
+    expected_text = ",".join(required) + "[,station][,pose]"
     lines = [(i, line) for i, line in enumerate(text.splitlines(), 1)
              if line.strip() and not line.lstrip().startswith("#")]
     if not lines:
@@ -183,12 +192,14 @@ def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9, 
     if missing:
         raise DataFileError(source, f"missing column(s) {', '.join(missing)}; expected header "
                                     f"{expected_text} for robot {robot.name} ({n_joints} joints)", header_line)
-    extra = [c for c in header if c not in required and c != "station"]
+    extra = [c for c in header if c not in required and c not in ("station", "pose")]
     if extra:
         raise DataFileError(source, f"unexpected column(s) {', '.join(extra)}; expected header "
                                     f"{expected_text} for robot {robot.name} ({n_joints} joints)", header_line)
     col = {name: k for k, name in enumerate(header)}
     has_station = "station" in col
+    has_pose = "pose" in col
+    config_pose = []
     n_cells = len(header)
     n_points = robot.n_points
 
@@ -224,12 +235,20 @@ def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9, 
         if not sid:
             raise DataFileError(source, "empty station id", line)
 
+        pose = cells[col["pose"]] if has_pose else None
+        if has_pose and not pose:
+            raise DataFileError(source, "empty pose id", line)
         if cid not in config_index:
             config_index[cid] = len(config_ids)
             config_ids.append(cid)
             config_q.append(q)
             config_line.append(line)
+            config_pose.append(pose)
         else:
+            if pose != config_pose[config_index[cid]]:
+                raise DataFileError(source, f"config {cid!r} has pose {pose!r} here but "
+                                            f"{config_pose[config_index[cid]]!r} on line "
+                                            f"{config_line[config_index[cid]]}: one config is one pose", line)
             c = config_index[cid]
             q0 = config_q[c]
             for name, a, b in zip(joint_columns, q0, q):
@@ -267,6 +286,7 @@ def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9, 
         xyz=units.lengths_to_spec(np.array(rows_xyz, dtype=float).reshape(-1, 3)),
         source=source,
         has_station_column=has_station,
+        pose_ids=tuple(config_pose) if has_pose else None,
     )
     units.check_radians(measurements.q, robot, source)
     _check_length_unit(measurements, robot)

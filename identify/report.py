@@ -98,6 +98,8 @@ def result_document(result, robot=None, *, validation=None, source=None, extra=N
     residuals = {key: analysis.as_dict(details) for key, analysis in result.residuals.items()}
     if validation is not None:
         residuals["validation"] = validation.as_dict(details)
+    if getattr(result, "cross_validation", None) is not None:
+        residuals["cv"] = result.cross_validation.as_dict()
     m = result.problem.measurements if result.problem is not None else None
     document = {
         "schema_version": 1,
@@ -219,6 +221,10 @@ def format_tables(result, robot=None, *, validation=None):
             row += f" {getattr(validation.overall, attr):11.4f}"
         lines.append(row)
 
+    cv = getattr(result, "cross_validation", None)
+    if cv is not None:
+        lines.append(f"cross-validation ({cv.k} folds by pose, held-out points; includes the measurement "
+                     f"noise): distance RMS {cv.distance_rms:.4f} mm, max {cv.distance_max:.4f} mm")
     lines.extend(format_outliers(result))
     lines.append("")
     steps = ""

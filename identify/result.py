@@ -70,6 +70,8 @@ class IdentificationResult:
     outliers : list of dict
         SPEC's ``outliers`` entries (:meth:`identify.outliers.OutlierSearch.entries`).
     outlier_search : OutlierSearch or None
+    cross_validation : CrossValidation or None
+        ``--cv K`` (:mod:`identify.cross_validation`), set by the command.
     registration_suspect : bool
         With the base known, the data do not look registered to the base frame (a warning says so).
     """
@@ -111,6 +113,7 @@ class IdentificationResult:
     outliers: list = field(default_factory=list)
     outlier_search: object = field(default=None, repr=False)
     registration_suspect: bool = False
+    cross_validation: object = None
 
     @property
     def names(self):
