@@ -82,7 +82,8 @@ def test_cv_estimates_the_error_of_new_measurements_at_new_poses(kr270):
     benchmarks/cross_validation.py: ratio 0.995 over 50 seeds at 30 poses (1.075 at 18), per-seed
     ratios within [0.95, 1.18]. With a per-seed spread below 0.06, a 4-seed mean 0.2 off is more
     than 6 standard errors (false failure < 1e-6). Bug caught: CV on the training rows (ratio
-    ~0.75 at 20 poses: residuals shrunk by the leverage), residuals of the wrong rows.
+    about sqrt(1 - h) / sqrt(1 + h) ~ 0.77 for the mean leverage h = 0.25 of 20 poses), residuals
+    of the wrong rows.
     """
     ratios = []
     for seed in range(4):
