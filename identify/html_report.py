@@ -191,7 +191,9 @@ def _residual_table(document):
                 value = res[k].get(kind, {}).get(stat)
                 row.append(number(value, ".6g", f"residuals.{k}.{kind}.{stat}"))
             rows.append(row)
-    return table(["residuals [mm]"] + keys, rows)
+    names = {"validation": "held-out (--validate)",
+             "cv": f"{res['cv'].get('folds', 'K')}-fold cross-validation" if "cv" in res else "cv"}
+    return table(["residuals [mm]"] + [names.get(k, k) for k in keys], rows)
 
 
 def _parameter_table(document):
