@@ -10,7 +10,16 @@ Python and NumPy allocations, and the process's peak resident size). Then
 ``python -m doe design`` with SPEC's defaults is timed end to end.
 
 Targets (issue 4): relaxation < 3 s at 10^4 and < 20 s at 10^5 with peak memory
-< 2 GB; whole default command < 20 s.
+< 2 GB; whole default command < 20 s (issue 14: <= 10 s).
+
+Scale (issues 14, 15): ``python -m doe design --measurements N`` for N = 18,
+120, 2000, 10^5 (<= 20 s, rho0 within 1% of its bound), timed end to end with
+its CPU time; ``--candidates 1000000`` (<= 60 s, <= 2 GB peak, certified
+efficiency >= 0.999) in a child process with ``tracemalloc`` and its peak
+resident size; m = 6 x 3 on kr270 with ``--joint-margin 0`` against a
+differential-evolution + SLSQP baseline run here (SLSQP: the refinement without
+the prior test), both checked by Monte Carlo. The machine is shared: wall
+times under load are longer than CPU times; both are printed.
 
 Feasibility figures (issue 14, ``--skip-feasibility`` to leave them out): the
 default KR-270 plan with the joint margin 0 and 2 deg (poses on a limit); with
@@ -89,6 +98,103 @@ def command_case(env):
     return {"wall_s": wall, **doc}, done.stdout
 
 
+def measurements_case(N, env):
+    """``python -m doe design --measurements N`` timed end to end (wall and CPU of the child)."""
+    import resource
+
+    with tempfile.TemporaryDirectory() as tmp:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "doe", "design", "--measurements", str(N), "-o", "plan.csv",
+                               "--report", "design.json"], cwd=tmp, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if done.returncode != 0:
+            raise RuntimeError(done.stderr)
+        doc = json.loads(Path(tmp, "design.json").read_text())
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"wall_s": wall, "cpu_s": cpu, **doc}
+
+
+def streamed_case(K, seed):
+    """``doe design --candidates K`` in this process (a child of main): time, peak memory, certificate."""
+    import resource
+    import tracemalloc
+
+    from doe.__main__ import main as doe_main
+
+    tracemalloc.start()
+    with tempfile.TemporaryDirectory() as tmp:
+        c0, t0 = time.process_time(), time.perf_counter()
+        status = doe_main(["design", "--candidates", str(K), "--seed", str(seed), "-o", str(Path(tmp, "plan.csv")),
+                           "--report", str(Path(tmp, "design.json"))])
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        doc = json.loads(Path(tmp, "design.json").read_text())
+    _, peak = tracemalloc.get_traced_memory()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0       # kB -> MB (Linux)
+    return {"status": status, "wall_s": wall, "cpu_s": cpu, "tracemalloc_peak_MB": peak / 2 ** 20,
+            "peak_rss_MB": rss, **doc}
+
+
+def few_poses_case(trials=300, de_iterations=300, seed=0):
+    """m = 6 x 3 on kr270 with the full joint limits (--joint-margin 0): our plan against
+    differential evolution + SLSQP (both predicted, Monte-Carlo, conditioning, prior efficiency)."""
+    import numpy as np
+    from scipy.optimize import differential_evolution
+
+    import doe
+    from doe.criteria import condition_number
+    from doe.evaluate import evaluate
+    from doe.feasibility import Feasibility
+    from doe.information import measurement_rows
+    from doe.refinement import refine_poses
+    from doe.robustness import prior_efficiency
+    from model import load_robot
+
+    robot = load_robot("kr270")
+    f = Feasibility.build(robot, joint_margin=0.0)
+    t0, c0 = time.perf_counter(), time.process_time()
+    r = doe.design(robot, measurements=18, poses=6, feasibility=f)
+    ours_time = (time.perf_counter() - t0, time.process_time() - c0)
+    space = r.context
+    crit, scale, unknowns = space.criterion("test-pose"), space.scale, space.unknowns
+    repeats = np.full(6, 3)
+    lim = robot.joint_limits
+    nj = robot.n_joints
+
+    def values(X):                                  # X: (36, S) -> log rho0^2 of each plan
+        S = X.shape[1]
+        q = X.T.reshape(S * 6, nj)
+        F = measurement_rows(robot, q, unknowns).reshape(S, 6, -1, unknowns.size) * scale
+        M = 3.0 * np.einsum("sira,sirb->sab", F, F)
+        v = np.log(np.asarray(crit.value(M), dtype=float))
+        outside = ~robot.within_workcell(q).reshape(S, 6)
+        return np.where(np.isfinite(v), v, 50.0) + 10.0 * outside.sum(axis=1)
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    de = differential_evolution(values, bounds=list(zip(np.tile(lim[:, 0], 6), np.tile(lim[:, 1], 6))),
+                                maxiter=de_iterations, popsize=15, seed=seed, polish=False, vectorized=True,
+                                updating="deferred", tol=1e-8)
+    q_de = de.x.reshape(6, nj)
+    if not np.all(f.feasible(q_de)):
+        q_de = space.q[space.exact("test-pose", 18, 6).indices]        # DE left the box: start from ours
+    polished = refine_poses(robot, unknowns, q_de, repeats, crit, scale, feasibility=f, prior=False)
+    base_time = (time.perf_counter() - t0, time.process_time() - c0)
+    lines = []
+    for label, q, (wall, cpu) in (("ours (prior-robust refinement)", r.plan.q, ours_time),
+                                  ("DE + SLSQP baseline", polished.q, base_time)):
+        F = measurement_rows(robot, q, unknowns)
+        M = np.einsum("i,ira,irb->ab", repeats.astype(float), F * scale, F * scale)
+        pred = space.rho0(q, repeats)
+        e = prior_efficiency(space.prior, unknowns, q, repeats, crit, scale)
+        mc = evaluate(robot, doe.Plan(q, repeats), trials=trials, seed=seed + 1)
+        lo, hi = mc.mc_ci95
+        lines.append(f"{label}: rho0 {pred * 1000:.3f} um predicted, Monte Carlo {mc.mc_rho0 * 1000:.3f} um "
+                     f"(95% CI {lo * 1000:.3f}-{hi * 1000:.3f}, {trials} trials), condition {condition_number(M):.3g}, "
+                     f"prior efficiency {e:.4f}; {wall:.1f} s wall, {cpu:.1f} s CPU")
+    return lines
+
+
 def feasibility_cases(candidates=10000, seed=0):
     """Lines of the feasibility figures (in this process)."""
     import numpy as np
@@ -152,10 +258,20 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--skip-command", action="store_true")
     parser.add_argument("--skip-feasibility", action="store_true")
+    parser.add_argument("--measurements", type=int, nargs="*", default=[18, 120, 2000, 100000],
+                        help="N of the --measurements cases (issue 15)")
+    parser.add_argument("--streamed", type=int, nargs="*", default=[1000000],
+                        help="candidate counts of the whole-command streamed cases (issue 14)")
+    parser.add_argument("--skip-few-poses", action="store_true", help="leave out the m = 6 baseline")
+    parser.add_argument("--trials", type=int, default=300, help="Monte-Carlo trials of the m = 6 case")
     parser.add_argument("--case", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--streamed-case", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.case is not None:
         print(json.dumps(relaxation_case(args.case, args.seed)))
+        return 0
+    if args.streamed_case is not None:
+        print(json.dumps(streamed_case(args.streamed_case, args.seed)))
         return 0
 
     env = dict(os.environ)
@@ -184,6 +300,25 @@ def main(argv=None):
               f"rho0 {r['rho0'] * 1000:.3f} um, bound {r['bound'] * 1000:.3f} um, efficiency "
               f"{r['efficiency']:.6f}, random {r['random_rho0'] * 1000:.3f} um, "
               f"D-optimal {r['d_optimal_rho0'] * 1000:.3f} um, {r['poses']} poses")
+    for N in args.measurements:
+        r = measurements_case(N, env)
+        print(f"python -m doe design --measurements {N}: {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU "
+              f"(time_s {r['time_s']:.2f}); rho0 {r['rho0'] * 1000:.4f} um, bound {r['bound'] * 1000:.4f} um, "
+              f"rho0/bound {r['rho0'] / r['bound']:.4f}; {r['poses']} poses")
+    for K in args.streamed:
+        done = subprocess.run([sys.executable, __file__, "--streamed-case", str(K), "--seed", str(args.seed)],
+                              env=env, capture_output=True, text=True)
+        if done.returncode != 0:
+            print(done.stderr)
+            return 1
+        r = json.loads(done.stdout.strip().splitlines()[-1])
+        print(f"python -m doe design --candidates {K}: {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU; peak "
+              f"memory {r['tracemalloc_peak_MB']:.0f} MB traced, {r['peak_rss_MB']:.0f} MB resident; certified "
+              f"efficiency {r['efficiency']:.6f}; rho0 {r['rho0'] * 1000:.3f} um, bound {r['bound'] * 1000:.3f} um")
+    if not args.skip_few_poses:
+        print("m = 6 x 3 on kr270, --joint-margin 0 (in this process):")
+        for line in few_poses_case(trials=args.trials, seed=args.seed):
+            print("  " + line)
     if not args.skip_feasibility:
         print("feasibility (N = 18, 10^4 candidates, in this process):")
         for line in feasibility_cases(seed=args.seed):

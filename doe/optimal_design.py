@@ -477,12 +477,13 @@ def build_design_space(robot, *, test_poses=None, measurements=18, poses=None, s
         # Too many to hold: the rank of a random sample (a superset's is at least as high), then
         # the space computes the rows block by block.
         F = None
-        sample = np.sort(np.random.default_rng(seed).choice(q.shape[0], size=20000, replace=False))
+        n_sample = min(q.shape[0], 20000)
+        sample = np.sort(np.random.default_rng(seed).choice(q.shape[0], size=n_sample, replace=False))
         check_candidates(robot, unknowns, q[sample],
                          _rows_scaled(robot, q[sample], unknowns,
                                       station=None if station is None else station[sample],
                                       visible=None if visible is None else visible[sample]),
-                         source=f"{source} (a random sample of 20000 of them)", hint=hint)
+                         source=f"{source} (a random sample of {n_sample} of them)", hint=hint)
     space = DesignSpace(robot, unknowns, q, tp, sigma, seed=seed, rows=F, feasibility=feasibility,
                         station=station, visible=visible, memory=memory)
     if dropped_message:
