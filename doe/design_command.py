@@ -135,8 +135,11 @@ def run(args):
         if args.candidates < 1:
             raise UserError(f"--candidates {args.candidates}: expected a positive number of poses")
         candidates = int(args.candidates)
-    if args.target_rho0 is not None and not (np.isfinite(args.target_rho0) and args.target_rho0 > 0):
-        raise UserError(f"--target-rho0 {args.target_rho0}: expected a positive rho0 in mm")
+    from model.ranges import MAX_SIGMA_MM, check_number
+
+    check_number(args.sigma, MAX_SIGMA_MM, f"--sigma {args.sigma}", "mm", positive=True)
+    if args.target_rho0 is not None:
+        check_number(args.target_rho0, MAX_SIGMA_MM, f"--target-rho0 {args.target_rho0}", "mm", positive=True)
     out_plan, out_report = Path(args.output), Path(args.report)
     out_html = Path(args.html) if args.html else None
 

@@ -100,8 +100,9 @@ def run(args):
         test_poses = robot.test_pose[None, :]
     else:
         raise UserError(f"robot {robot.name} has no test pose: give --test-pose=Q1,...,Q{robot.n_joints}")
-    if not np.isfinite(args.sigma) or args.sigma <= 0:
-        raise UserError(f"--sigma {args.sigma}: expected a std > 0 in mm")
+    from model.ranges import MAX_SIGMA_MM, check_number
+
+    check_number(args.sigma, MAX_SIGMA_MM, f"--sigma {args.sigma}", "mm", positive=True)
     if args.trials < 0:
         raise UserError(f"--trials {args.trials}: expected a number of trials >= 0")
     progress = ProgressBar(args.trials) if args.trials else None

@@ -6,7 +6,6 @@ S2, ... in ``--tracker`` order), that tracker's position [mm, robot base frame]
 and the indices of the points it sees, joined by ``;`` (SPEC, Design feasibility).
 """
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,8 +95,9 @@ def read_plan(path, robot, units=None):
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as e:
         raise DataFileError(path, f"cannot be read ({e})") from e
-    rows = [(i, r) for i, r in enumerate(csv.reader(text.splitlines()), 1)
-            if r and not r[0].lstrip().startswith("#")]
+    from model.csv_rows import csv_rows
+
+    rows = csv_rows(text, path)
     if not rows:
         raise DataFileError(path, f"empty plan; expected header {','.join(expected)}")
     line, header = rows[0]
@@ -143,6 +143,9 @@ def read_plan(path, robot, units=None):
     units = InputUnits() if units is None else units
     q = units.joints_to_spec(np.array(q), robot)
     units.check_radians(q, robot, str(path))
+    from model.ranges import check_joint_values
+
+    check_joint_values(q, robot, path)
     if with_stations:
         trackers = {sid: units.lengths_to_spec(c) for sid, c in trackers.items()}
         return Plan(q, np.array(repeats, dtype=int), tuple(ids), tuple(stations), trackers,

@@ -6,18 +6,24 @@ import numpy as np
 
 from model.cli_support import check_outputs, robot_input, write_files_atomic
 from model.errors import UserError
+from model.ranges import MAX_DEVIATION_DEG, MAX_SIGMA_MM, check_number
 
 __all__ = ["run", "parse_number_list"]
 
 
-def parse_number_list(text, count, flag, what):
-    """``"a,b,c"`` -> tuple of ``count`` floats >= 0, or a UserError naming ``flag``."""
+def parse_number_list(text, count, flag, what, limits=None):
+    """``"a,b,c"`` -> tuple of ``count`` floats >= 0, or a UserError naming ``flag``; ``limits``
+    (one ``(largest, unit)`` per entry) refuse values that are not physically sensible."""
     try:
         values = tuple(float(v) for v in text.split(","))
     except ValueError:
         raise UserError(f"{flag} {text!r}: expected {what}") from None
     if len(values) != count or not all(np.isfinite(v) and v >= 0 for v in values):
         raise UserError(f"{flag} {text!r}: expected {what}")
+    for v, (largest, unit) in zip(values, limits or ()):
+        if v > largest:
+            raise UserError(f"{flag} {text!r}: {v:g} {unit} is not physically sensible (at most {largest:g} "
+                            f"{unit}); expected {what}")
     return values
 
 
@@ -38,23 +44,25 @@ def run(args):
     tracker = None
     if args.tracker_noise is not None:
         tracker = parse_number_list(args.tracker_noise, 3, "--tracker-noise",
-                                    "A,B,C >= 0 (radial mm, transverse mm, transverse um per m)")
+                                    "A,B,C >= 0 (radial mm, transverse mm, transverse um per m)",
+                                    [(MAX_SIGMA_MM, "mm"), (MAX_SIGMA_MM, "mm"), (1e6, "um per m")])
     sigma = 0.01 if args.sigma is None else args.sigma
-    if not np.isfinite(sigma) or sigma < 0:
-        raise UserError(f"--sigma {args.sigma}: expected a std >= 0 in mm")
+    check_number(sigma, MAX_SIGMA_MM, f"--sigma {args.sigma}", "mm", nonnegative=True)
     deviation_std = DEFAULT_DEVIATION_STD
     if args.deviation_std is not None:
         count = 3 if args.deviation_std.count(",") == 2 else 2
         deviation_std = parse_number_list(args.deviation_std, count, "--deviation-std",
                                           "MM,DEG[,NONGEOMETRIC_DEG] >= 0 (std of length and angle "
-                                          "deviations, spread of the non-geometric terms)")
+                                          "deviations, spread of the non-geometric terms)",
+                                          [(MAX_SIGMA_MM, "mm"), (MAX_DEVIATION_DEG, "deg"), (MAX_DEVIATION_DEG, "deg")])
     nongeometric_std = None
     if args.nongeometric_std is not None:
         if len(deviation_std) == 3:
             raise UserError("--nongeometric-std and a third --deviation-std entry both set the spread of the "
                             "non-geometric terms; give one")
         nongeometric_std = parse_number_list(args.nongeometric_std, 1, "--nongeometric-std",
-                                             "DEG >= 0 (harmonic amplitude, largest gravity deflection)")[0]
+                                             "DEG >= 0 (harmonic amplitude, largest gravity deflection)",
+                                             [(MAX_DEVIATION_DEG, "deg")])[0]
     rng = np.random.default_rng(args.seed)
     measurements, truth = simulate(robot, plan, rng=rng, sigma=sigma, tracker_noise=tracker,
                                    deviation_std=deviation_std, stations=args.stations,

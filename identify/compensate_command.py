@@ -141,8 +141,9 @@ def read_program(path, robot, orientation=None, units=None):
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as e:
         raise DataFileError(path, f"cannot be read ({e})") from None
-    table = [(i, [c.strip() for c in r]) for i, r in enumerate(csv.reader(text.splitlines()), 1)
-             if r and not r[0].lstrip().startswith("#")]
+    from model.csv_rows import csv_rows
+
+    table = csv_rows(text, path)
     if not table:
         raise DataFileError(path, "empty targets file; expected a header with q1..qN or x,y,z and orientation")
     line, header = table[0]

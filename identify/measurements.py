@@ -8,7 +8,6 @@ radians, coordinates that look like m, cm or inches) are a
 (:mod:`model.units`); joints outside their limits are a :class:`MeasurementWarning`.
 """
 
-import csv
 import math
 import warnings
 from dataclasses import dataclass
@@ -156,8 +155,10 @@ def read_measurements(path, robot, *, joint_tolerance=1e-9, units=None):
     return parse_measurements(text, robot, source=str(path), joint_tolerance=joint_tolerance, units=units)
 
 
-def _cells(line):
-    return [c.strip() for c in next(csv.reader([line]))]
+def _cells(line, source="<memory>", number=None):
+    from model.csv_rows import csv_cells
+
+    return csv_cells(line, source, number)
 
 
 def _finite(source, line, column, cell, what):
@@ -182,7 +183,7 @@ def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9, 
     if not lines:
         raise DataFileError(source, f"no header and no data; expected header {expected_text}")
     header_line, header_text = lines[0]
-    header = _cells(header_text)
+    header = _cells(header_text, source, header_line)
     seen = set()
     for name in header:
         if name in seen:
@@ -194,7 +195,8 @@ def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9, 
                                     f"{expected_text} for robot {robot.name} ({n_joints} joints)", header_line)
     extra = [c for c in header if c not in required and c not in ("station", "pose")]
     if extra:
-        raise DataFileError(source, f"unexpected column(s) {', '.join(extra)}; expected header "
+        named = ", ".join(c[:40] for c in extra[:5]) + (f" and {len(extra) - 5} more" if len(extra) > 5 else "")
+        raise DataFileError(source, f"unexpected column(s) {named}; expected header "
                                     f"{expected_text} for robot {robot.name} ({n_joints} joints)", header_line)
     col = {name: k for k, name in enumerate(header)}
     has_station = "station" in col
@@ -208,7 +210,7 @@ def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9, 
     rows_config, rows_point, rows_station, rows_xyz, rows_line = [], [], [], [], []
     first_seen = {}
     for line, raw in lines[1:]:
-        cells = _cells(raw)
+        cells = _cells(raw, source, line)
         if len(cells) != n_cells:
             raise DataFileError(source, f"expected {n_cells} cells ({','.join(header)}), got {len(cells)}", line)
         cid = cells[col["config"]]
@@ -289,6 +291,10 @@ def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9, 
         pose_ids=tuple(config_pose) if has_pose else None,
     )
     units.check_radians(measurements.q, robot, source)
+    from model.ranges import check_coordinates, check_joint_values
+
+    check_joint_values(measurements.q, robot, source, config_line)
+    check_coordinates(measurements.xyz, source, rows_line)
     _check_length_unit(measurements, robot)
     _warn_suspicious(measurements, robot, config_line)
     return measurements

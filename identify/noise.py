@@ -35,6 +35,11 @@ def parse_tracker_noise(text):
 def check_tracker_noise(tracker_noise, what="tracker_noise"):
     """Validate (A, B, C): the covariance must be positive definite."""
     A, B, C = (float(v) for v in tracker_noise)
+    from model.ranges import MAX_SIGMA_MM
+
+    if not (A <= MAX_SIGMA_MM and B <= MAX_SIGMA_MM and C <= 1e6):
+        raise UserError(f"{what}: A and B at most {MAX_SIGMA_MM:g} mm, C at most 1e6 um/m: larger values are not "
+                        "physically sensible for a tracker")
     if A <= 0 or B < 0 or C < 0 or (B == 0 and C == 0):
         raise UserError(f"{what}: need radial std A > 0 mm, transverse std B >= 0 mm and C >= 0 um/m "
                         "with B or C > 0 (the covariance must be positive definite)")

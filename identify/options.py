@@ -141,6 +141,12 @@ class IdentifyOptions:
             else tuple((str(c), None if p is None else int(p)) for c, p in self.exclude))
         if int(self.sampling) != self.sampling or self.sampling < 0:
             raise UserError(f"--sampling {self.sampling}: expected a number of samples >= 0")
+        from model.ranges import MIN_SAMPLES
+
+        if 0 < self.sampling < MIN_SAMPLES:
+            raise UserError(f"--sampling {self.sampling}: a 95 % interval from fewer than {MIN_SAMPLES} samples has "
+                            f"no sample beyond its ends (1 sample gives a zero-width interval); give 0 or at least "
+                            f"{MIN_SAMPLES}")
 
     def replace(self, **changes):
         """A copy with some fields changed; an unknown name is a :class:`TypeError` naming it."""

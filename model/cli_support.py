@@ -268,6 +268,11 @@ def parse_joint_values(text, n_joints=None, what="--test-pose"):
         raise UserError(f"{what} {text!r}: expected comma-separated joint values in deg") from None
     if not all(math.isfinite(v) for v in values):
         raise UserError(f"{what} {text!r}: joint values must be finite numbers in deg")
+    from .ranges import MAX_JOINT_DEG
+
+    if any(abs(v) > MAX_JOINT_DEG for v in values):
+        raise UserError(f"{what} {text!r}: a joint value beyond {MAX_JOINT_DEG:g} in magnitude is not physically "
+                        "sensible")
     if n_joints is not None and len(values) != n_joints:
         raise UserError(f"{what} {text!r}: expected {n_joints} joint values, got {len(values)}")
     return values

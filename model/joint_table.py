@@ -5,7 +5,6 @@ spreadsheet export) is accepted. Every defect is a
 :class:`~model.errors.DataFileError` naming the file and the line.
 """
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,13 +37,18 @@ def read_joint_table(path, robot, what, row_name):
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as e:
         raise DataFileError(path, f"cannot be read ({e})") from None
-    rows = [(i, [c.strip() for c in r]) for i, r in enumerate(csv.reader(text.splitlines()), 1)
-            if r and not r[0].lstrip().startswith("#")]
+    from .csv_rows import csv_rows
+
+    rows = csv_rows(text, path)
     n = robot.n_joints
     names = [f"q{k}" for k in range(1, n + 1)]
     if not rows:
         raise DataFileError(path, f"empty {what} file; expected a header with {','.join(names)}")
     line, header = rows[0]
+    repeated = sorted({h for h in header if header.count(h) > 1 and h})
+    if repeated:
+        raise DataFileError(path, f"column {repeated[0]!r} appears twice in the header; which one holds the "
+                                  "values is ambiguous: remove or rename one", line)
     missing = [c for c in names if c not in header]
     if missing:
         raise DataFileError(path, f"header lacks column(s) {','.join(missing)}: robot {robot.name} has "
@@ -69,4 +73,7 @@ def read_joint_table(path, robot, what, row_name):
         lines.append(line)
     if not q:
         raise DataFileError(path, f"no {row_name}")
+    from .ranges import check_joint_values
+
+    check_joint_values(q, robot, path, lines)
     return JointTable(header, body, lines, np.array(q))

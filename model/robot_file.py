@@ -12,6 +12,7 @@ from pathlib import Path
 
 from .chain import TRANSFORMS, ChainElement
 from .errors import RobotFileError, UnknownRobotError
+from .ranges import MAX_JOINT_DEG, MAX_MODEL_LENGTH_MM
 
 __all__ = ["BUILT_IN_ROBOTS", "load_robot", "robot_from_dict", "robot_to_dict", "dump_robot_toml"]
 
@@ -68,22 +69,30 @@ def load_robot(name_or_path):
     return robot_from_dict(document, source=source)
 
 
-def _number(source, key, x):
+#: no number in a robot file is larger in magnitude (mm, deg, kg, ...): 1e308 is a typo, not a robot.
+_MAX_ANY = 1e6
+
+
+def _number(source, key, x, limit=_MAX_ANY, unit=""):
+    """A finite number of magnitude at most ``limit`` [``unit``] (model.ranges gives the physical ones)."""
     if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
         raise RobotFileError(source, key, f"expected a finite number, got {x!r}")
+    if abs(x) > limit:
+        raise RobotFileError(source, key, f"{float(x):g}{' ' + unit if unit else ''} is not physically sensible "
+                                          f"(at most {limit:g}{' ' + unit if unit else ''} in magnitude)")
     return float(x)
 
 
-def _vector(source, key, x, length=None):
+def _vector(source, key, x, length=None, limit=_MAX_ANY, unit=""):
     if not isinstance(x, list):
         raise RobotFileError(source, key, f"expected a list of numbers, got {x!r}")
     if length is not None and len(x) != length:
         raise RobotFileError(source, key, f"expected {length} numbers, got {len(x)}")
-    return [_number(source, f"{key}[{i}]", v) for i, v in enumerate(x)]
+    return [_number(source, f"{key}[{i}]", v, limit, unit) for i, v in enumerate(x)]
 
 
-def _interval(source, key, x, strict):
-    lo, hi = _vector(source, key, x, 2)
+def _interval(source, key, x, strict, limit=_MAX_ANY, unit=""):
+    lo, hi = _vector(source, key, x, 2, limit, unit)
     if (lo >= hi) if strict else (lo > hi):
         raise RobotFileError(source, key, f"reversed interval [{lo}, {hi}]: lower must be below upper")
     return (lo, hi)
@@ -106,8 +115,10 @@ def _element(source, i, raw):
     joint = raw.get("joint")
     if joint is not None and (isinstance(joint, bool) or not isinstance(joint, int) or joint < 1):
         raise RobotFileError(source, f"{key}.joint", f"expected a joint index >= 1, got {joint!r}")
+    # Lengths (T elements, prismatic joints) and angles (R elements) in physically sensible ranges.
+    limit, unit = (MAX_MODEL_LENGTH_MM, "mm") if TRANSFORMS[transform][0] == "T" else (MAX_JOINT_DEG, "deg")
     if "value" in raw:
-        value = _number(source, f"{key}.value", raw["value"])
+        value = _number(source, f"{key}.value", raw["value"], limit, unit)
     elif joint is not None:
         value = 0.0
     else:
@@ -123,7 +134,7 @@ def _element(source, i, raw):
     if joint is not None:
         if "limits" not in raw:
             raise RobotFileError(source, f"{key}.limits", f"missing limits [lo, hi] of joint {joint}")
-        limits = _interval(source, f"{key}.limits", raw["limits"], strict=True)
+        limits = _interval(source, f"{key}.limits", raw["limits"], strict=True, limit=limit, unit=unit)
     elif "limits" in raw:
         raise RobotFileError(source, f"{key}.limits", "only a joint element has limits")
     param = raw.get("param")
@@ -135,7 +146,7 @@ def _element(source, i, raw):
     if "bounds" in raw:
         if param is None:
             raise RobotFileError(source, f"{key}.bounds", "bounds need a param on the same element")
-        bounds = _interval(source, f"{key}.bounds", raw["bounds"], strict=False)
+        bounds = _interval(source, f"{key}.bounds", raw["bounds"], strict=False, limit=limit, unit=unit)
     origin = raw.get("source")
     if origin is not None and (not isinstance(origin, str) or not origin):
         raise RobotFileError(source, f"{key}.source", f"expected the name of the URDF joint or DH row, got {origin!r}")
@@ -195,21 +206,21 @@ def robot_from_dict(document, source="<robot>"):
     tp = document["tool_points"]
     if not isinstance(tp, list) or not tp:
         raise RobotFileError(source, "tool_points", "expected a non-empty list of [x, y, z]")
-    tool_points = [_vector(source, f"tool_points[{i}]", p, 3) for i, p in enumerate(tp)]
+    tool_points = [_vector(source, f"tool_points[{i}]", p, 3, MAX_MODEL_LENGTH_MM, "mm") for i, p in enumerate(tp)]
     if "tcp" in document:
-        tcp = _vector(source, "tcp", document["tcp"], 3)
+        tcp = _vector(source, "tcp", document["tcp"], 3, MAX_MODEL_LENGTH_MM, "mm")
     else:
         tcp = [sum(c) / len(tool_points) for c in zip(*tool_points)]
     test_pose = None
     if "test_pose" in document:
-        test_pose = _vector(source, "test_pose", document["test_pose"], n_joints)
+        test_pose = _vector(source, "test_pose", document["test_pose"], n_joints, MAX_JOINT_DEG, "deg or mm")
     workcell = None
     if "workcell" in document:
         wc = document["workcell"]
         if not isinstance(wc, dict) or set(wc) != {"min", "max"}:
             raise RobotFileError(source, "workcell", "expected { min = [x, y, z], max = [x, y, z] } in mm")
-        lo = _vector(source, "workcell.min", wc["min"], 3)
-        hi = _vector(source, "workcell.max", wc["max"], 3)
+        lo = _vector(source, "workcell.min", wc["min"], 3, MAX_MODEL_LENGTH_MM, "mm")
+        hi = _vector(source, "workcell.max", wc["max"], 3, MAX_MODEL_LENGTH_MM, "mm")
         if any(a >= b for a, b in zip(lo, hi)):
             raise RobotFileError(source, "workcell", "reversed box: min must be below max on every axis")
         workcell = (lo, hi)

@@ -101,14 +101,14 @@ def test_two_step_sampling_validation_tracker_noise_and_bounds(tmp_path, capsys,
     bounds = tmp_path / "bounds.toml"
     bounds.write_text("px1 = [-5.0, 5.0]\ndq2 = [-1.0, 1.0]\n")
     out_path = tmp_path / "res.json"
-    status, out, err = _run(capsys, [meas_csv, "-o", out_path, "--method", "two-step", "--sampling", "30",
+    status, out, err = _run(capsys, [meas_csv, "-o", out_path, "--method", "two-step", "--sampling", "40",
                                      "--validate", held_path, "--tracker-noise", "0.05,0.02,1",
                                      "--bounds", bounds])
     assert status == 0, err
     doc = json.loads(out_path.read_text())
     assert doc["method"] == "two-step" and doc["step_iterations"]["step1"] > 0
     assert all(len(p["ci95_sampling"]) == 2 for p in doc["parameters"])
-    assert doc["sampling"]["samples"] == 30
+    assert doc["sampling"]["samples"] == 40
     assert set(doc["residuals"]["validation"]) >= {"coordinate", "distance"}
     assert doc["weights"]["tracker_noise"]["radial_mm"] == 0.05
     assert "ci95 (sampling)" in out and "validation" in out and "step 1:" in out
