@@ -177,6 +177,8 @@ class DesignSpace:
         self.feasibility = Feasibility.build(robot, joint_margin=0.0) if feasibility is None else feasibility
         self.station = None if station is None else np.asarray(station, dtype=int)
         self.visible = None if visible is None else np.asarray(visible, dtype=bool)
+        #: station id of each value of ``station`` (the placements this space uses)
+        self.station_labels = self.feasibility.station_ids
         self.q = robot.check_joints(candidates)
         self.test_poses = robot.check_joints(test_poses)
         self.sigma = float(sigma)
@@ -290,7 +292,7 @@ class DesignSpace:
     def _plan_rows_args(self, plan):
         if not plan.has_stations:
             return plan.q, plan.repeats, None, None
-        ids = self.unknowns.station_ids or self.feasibility.station_ids
+        ids = self.station_labels
         station = np.array([ids.index(s) for s in plan.stations], dtype=int)
         return plan.q, plan.repeats, station, plan.visible(self.robot.n_points)
 
@@ -300,9 +302,10 @@ class DesignSpace:
         repeats = np.asarray(repeats).astype(int)
         if not self.feasibility.has_trackers:
             return Plan(q, repeats)
-        ids = self.feasibility.station_ids
+        ids = self.station_labels
         stations = tuple(ids[s] for s in self.station[indices])
-        trackers = {sid: self.feasibility.trackers[s] for s, sid in enumerate(ids)}
+        every = self.feasibility.station_ids
+        trackers = {sid: self.feasibility.trackers[every.index(sid)] for sid in ids}
         return Plan(q, repeats, (), stations, trackers, self.visible[indices].copy())
 
     def plan(self, name, N, poses=None, refine=True, refine_starts=2, refine_limit=None):
@@ -335,6 +338,22 @@ class DesignSpace:
         _, q, ex, refined = best
         unrefined = self.rho0(self._make_plan(self.q[ex.indices], ex.repeats, ex.indices))
         return self._make_plan(q, ex.repeats, ex.indices), unrefined, refined
+
+    def restricted(self, labels):
+        """The same design problem on the candidates of the placements ``labels`` only, with
+        station unknowns for those alone (a placement not used has none)."""
+        keep = np.isin(np.array(self.station_labels)[self.station], labels)
+        ids = tuple(sid for sid in self.station_labels if sid in labels)
+        remap = np.array([ids.index(sid) if sid in ids else -1 for sid in self.station_labels])
+        u = self.unknowns
+        unknowns = Unknowns(u.parameter_names, ids if u.station_ids else (), u.point_indices)
+        sub = DesignSpace(self.robot, unknowns, self.q[keep], self.test_poses, self.sigma,
+                          pool_size=self.pool_size, spread_size=self.spread_size, seed=self.seed,
+                          feasibility=self.feasibility, station=remap[self.station[keep]],
+                          visible=self.visible[keep])
+        sub.station_labels = ids
+        sub.messages = list(self.messages)
+        return sub
 
     def random_rho0(self, N, n_plans=100, seed=0):
         """Median rho0 [mm] of ``n_plans`` plans of N candidates drawn uniformly."""
@@ -568,8 +587,44 @@ def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, kno
                                criterion=criterion, candidates_source=candidates_source,
                                feasibility=feasibility)
     timings = {"build": time.perf_counter() - t0}
+    space = _choose_placements(space, criterion, int(measurements), poses, progress)
     return _result(space, int(measurements), poses, criterion, refine, random_plans, seed, t0, timings,
                    progress=progress)
+
+
+def _choose_placements(space, criterion, N, poses, progress=None):
+    r"""With several tracker placements, which of them to use: the full set, each placement
+    alone and (up to four) every set without one, compared by the exact design's criterion
+    before refinement; each set has six station unknowns per placement, so a placement
+    that costs more unknowns than it brings information is left out (few poses, a poor view).
+
+    Returns the :class:`DesignSpace` of the set chosen (``space`` itself for the full set).
+    """
+    from itertools import combinations
+
+    labels = space.station_labels
+    S = len(labels)
+    if S < 2 or space.station is None or criterion == "D":     # D's values depend on the column scale
+        return space
+    subsets = [tuple(labels)] + [(sid,) for sid in labels]
+    if 3 <= S <= 4:
+        subsets += list(combinations(labels, S - 1))
+    best, best_value = space, np.inf
+    for subset in subsets:
+        _stage(progress, f"placements {','.join(subset)}")
+        try:
+            sub = space if len(subset) == S else space.restricted(subset)
+            if sub is not space and sub.F is not None:
+                check_candidates(space.robot, sub.unknowns, sub.q, sub.F)
+            value = sub.exact(criterion, N, poses).value
+        except (IdentifiabilityError, UserError):
+            continue
+        if value < best_value * (1 - 1e-9):
+            best, best_value = sub, value
+    if best is not space:
+        best.messages.append(f"tracker placements: {','.join(best.station_labels)} used (the design with "
+                             f"{','.join(labels)} was not better: each placement brings six station unknowns)")
+    return best
 
 
 def _result(space, N, poses, criterion, refine, random_plans, seed, t0, timings, chosen=None, progress=None):

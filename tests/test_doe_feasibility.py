@@ -286,3 +286,21 @@ def test_design_feasibility_mistakes_are_one_line(argv, match, tmp_path, capsys)
     err = capsys.readouterr().err
     assert status == 2 and len(err.strip().splitlines()) == 1 and match in err
     assert not plan.exists() and not report.exists()
+
+
+def test_placements_that_do_not_pay_are_left_out(kr270n, tracked):
+    # With 6 poses, a second placement's six station unknowns cost more than its view brings:
+    # the set chosen is at least as good as every placement together (exact designs, same
+    # candidates), has station unknowns for its own placements only, and its plan uses them.
+    from doe.optimal_design import _choose_placements
+
+    _, space, _ = tracked
+    chosen = _choose_placements(space, "test-pose", 12, 6)
+    full = space.exact("test-pose", 12, 6).value
+    assert chosen.exact("test-pose", 12, 6).value <= full
+    assert chosen.unknowns.station_ids == chosen.station_labels
+    plan, _, _ = chosen.plan("test-pose", 12, 6, refine=False)
+    assert set(plan.stations) <= set(chosen.station_labels) and set(plan.trackers) == set(chosen.station_labels)
+    for sid in plan.stations:
+        assert np.allclose(plan.trackers[sid], space.feasibility.trackers[int(sid[1:]) - 1])
+    assert np.isfinite(chosen.rho0(plan))
