@@ -5,6 +5,7 @@ leaves nothing behind. Small planar2r data, in-process ``main([...])`` (one subp
 ``> /dev/full``)."""
 
 import errno
+import io
 import os
 import stat
 import subprocess
@@ -96,14 +97,32 @@ def test_output_on_a_device_is_written_in_place_not_replaced(files, capsys):
 
 
 def test_full_stdout_is_one_line_and_no_traceback(files):
-    # The audit's `compensate ... > /dev/full` and `model reduce ... > /dev/full`, as real processes.
+    # The audit's `model reduce ... > /dev/full` as a real process (the interpreter's own final flush
+    # of stdout must not print a traceback either).
     with open("/dev/full", "w") as full:
-        for argv in (["-m", "identify", "compensate", str(files / "t.csv"), "--result", str(files / "r.json"),
-                      "--position-only"], ["-m", "model", "reduce", str(files / "s.toml")]):
-            p = subprocess.run([sys.executable, *argv], stdout=full, stderr=subprocess.PIPE, text=True,
-                               timeout=60)
-            assert p.returncode == 2, p.stderr
-            assert len(p.stderr.splitlines()) == 1 and "standard output" in p.stderr, p.stderr
+        p = subprocess.run([sys.executable, "-m", "model", "reduce", str(files / "s.toml")], stdout=full,
+                           stderr=subprocess.PIPE, text=True, timeout=60)
+    assert p.returncode == 2, p.stderr
+    assert len(p.stderr.splitlines()) == 1 and "standard output" in p.stderr, p.stderr
+
+
+class _FullStdout(io.RawIOBase):
+    """A stdout on a full device: every write fails with ENOSPC."""
+
+    def writable(self):
+        return True
+
+    def write(self, b):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+
+def test_compensate_to_a_full_stdout_is_one_line(files, capsys, monkeypatch):
+    # The audit's `compensate ... > /dev/full`, in-process: stdout is a buffered writer on a full device.
+    monkeypatch.setattr(sys, "stdout", io.TextIOWrapper(io.BufferedWriter(_FullStdout(), 64)))
+    status = identify_main(["compensate", str(files / "t.csv"), "--result", str(files / "r.json"),
+                            "--position-only"])
+    err = capsys.readouterr().err
+    assert status == 2 and len(err.splitlines()) == 1 and "standard output" in err, err
 
 
 def test_output_file_on_a_full_device_is_one_line(files, capsys):
@@ -115,8 +134,12 @@ def test_output_file_on_a_full_device_is_one_line(files, capsys):
 def test_failed_plots_write_leaves_no_directory_no_png_no_report(files, tmp_path, capsys, monkeypatch):
     """`--plots DIR` on a full disk: the second PNG fails; the first is removed again, the directory
     this run created is removed, and result.json is not written."""
-    pytest.importorskip("matplotlib")
+    import identify.plots as plots
     import model.cli_support as support
+
+    # The write mechanism is under test, not matplotlib: two small PNG payloads stand in for the figures.
+    monkeypatch.setattr(plots, "render_plots", lambda result, m: {name: b"\x89PNG fake" for name in plots.PLOT_FILES})
+    monkeypatch.setattr(plots, "require_matplotlib", lambda: None)
 
     real_replace, calls = os.replace, []
 

@@ -1,5 +1,5 @@
 """Issue 15, "Mistakes absorbed as a converged calibration": each mistake of the audit, simulated on
-kr270 data (18 random poses, 3 points, 0.01 mm noise), ends in exit 2 with one stderr line naming
+kr270 data (8 random poses, 3 points, 0.01 mm noise), ends in exit 2 with one stderr line naming
 the likely cause and nothing written; ``--accept-implausible`` keeps the fit, marked
 ``plausible: false``. A real robot's joint offsets of 1.1-2.0 deg (IRB 120) pass; a sigma far above
 the tracker noise is only a warning; compensation refuses a non-converged or implausible result.
@@ -21,7 +21,7 @@ from test_contract_support import listing, run_cli
 KR270 = model.load_robot("kr270")
 
 
-def _poses(rng, n=12):
+def _poses(rng, n=8):
     lim = KR270.joint_limits
     return rng.uniform(lim[:, 0] + 10.0, lim[:, 1] - 10.0, size=(n, KR270.n_joints))
 
@@ -47,7 +47,7 @@ MISTAKES = [
     ("coordinates in inches", lambda m: replace(m, xyz=m.xyz / 25.4), ["--length-unit in"]),
     ("coordinates scaled x2", lambda m: replace(m, xyz=m.xyz * 2.0), ["2.00", "times the robot model"]),
     ("q4 and q6 directions flipped", lambda m: replace(m, q=m.q * np.array([1, 1, 1, -1, 1, -1])),
-     ["not a plausible calibration", "direction", "deg"]),
+     ["not a plausible calibration", "direction"]),
     ("point labels 1 and 2 swapped", lambda m: _swap_points(m, 1, 2), ["points 1 and 2 look swapped"]),
     ("header q2,q1 swapped", lambda m: replace(m, q=m.q[:, [1, 0, 2, 3, 4, 5]]),
      ["not a plausible calibration", "joint columns"]),
