@@ -60,6 +60,11 @@ def run(args):
         raise UserError(f"{args.result}: the model has non-geometric terms (robot.nongeometric: gravity "
                         f"compliance, joint harmonics), which have no URDF form; export --format toml keeps them")
     model = model_from_result(document, str(args.result))
+    from .plausibility import result_refusal
+
+    refusal = result_refusal(document, model.nominal, model.deviations, model.tool_points)
+    if refusal:   # an absurd geometry must not become a robot file or a URDF either
+        raise UserError(f"{args.result}: cannot export this result: {refusal}")
     files, report = [], []
     if args.format == "toml":
         files.append((args.output, calibrated_toml(model, str(args.result))))

@@ -184,3 +184,17 @@ def test_length_scale_ignores_point_labels_and_stations(clean):
     assert s == pytest.approx(1.0, abs=0.01)
     assert data_length_scale(_swap_points(clean, 1, 3), KR270) == pytest.approx(s, rel=1e-12)
     assert data_length_scale(replace(clean, xyz=clean.xyz / 25.4), KR270) == pytest.approx(s / 25.4, rel=1e-12)
+
+
+def test_export_refuses_a_result_that_did_not_converge(clean, tmp_path, capsys):
+    # An absurd geometry must not become a robot file either (issue 15: never accept a mistake).
+    meas = tmp_path / "meas.csv"
+    meas.write_text(measurements_to_csv(clean))
+    assert run_cli(identify_main, [meas, "-o", tmp_path / "r.json"], capsys)[0] == 0
+    doc = json.loads((tmp_path / "r.json").read_text())
+    doc["converged"] = False
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    status, _, err = run_cli(identify_main, ["export", tmp_path / "bad.json", "--format", "toml",
+                                             "-o", tmp_path / "robot.toml"], capsys)
+    assert status == 2 and len(err.splitlines()) == 1 and "did not converge" in err, err
+    assert not (tmp_path / "robot.toml").exists()
