@@ -72,7 +72,7 @@ def main(argv=None):
             print(line)
             if n_configs == 18:
                 med2, _, two = time_in_process(robot, m, max(3, repeats // 4), method="two-step")
-                print(f"{'':>6}   two-step: median {med2:.4f} s, {two.iterations} alternations "
+                print(f"{'':>6}   two-step: median {med2:.4f} s, {two.iterations} iterations "
                       f"(step 1: {two.step_iterations[0]}, step 2: {two.step_iterations[1]}), "
                       f"cost relative difference {abs(two.cost - result.cost) / result.cost:.2e}")
             path = tmp / f"meas_{n_configs}.csv"

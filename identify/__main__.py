@@ -19,7 +19,10 @@ def get_argument_parser():
     p.add_argument("--known", default=None, metavar="G", help="none, base, tool or base,tool (default: robot file)")
     p.add_argument("--fix", default="", metavar="NAMES", help="comma-separated parameters held at nominal")
     p.add_argument("--bounds", default=None, metavar="FILE", help="TOML name = [lo, hi] on deviations")
-    p.add_argument("--method", default="joint", choices=["joint", "two-step"], help="default joint")
+    p.add_argument("--method", default="joint", choices=["joint", "two-step"],
+                   help="joint (default): all unknowns together; two-step: the paper's step 1 (stations, tool "
+                        "points) then step 2 (robot parameters, variable projection), repeated: the same "
+                        "optimum, for comparison with the paper")
     p.add_argument("--qp-solver", default="clarabel", metavar="NAME", help="qpsolvers backend (default clarabel)")
     p.add_argument("--tracker-noise", default=None, metavar="A,B,C",
                    help="radial std A mm, transverse std B mm + C um per m of distance")

@@ -12,7 +12,7 @@ r"""``identify()``: robot parameters, tracker stations and tool points from meas
 3. "before": the nominal robot with best-fit stations and tool points
    (``before=False`` skips it, for Monte-Carlo loops);
 4. the full fit, joint Gauss-Newton/Levenberg-Marquardt or the paper's
-   two-step alternation (:mod:`identify.least_squares`);
+   two steps as variable projection (:mod:`identify.least_squares`);
 5. uncertainty (:mod:`identify.uncertainty`) and residuals
    (:mod:`identify.residuals`, unless ``residual_analysis=False``);
 6. gross errors (:mod:`identify.outliers`): every point and config tested

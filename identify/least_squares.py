@@ -313,56 +313,100 @@ def solve_joint(problem, estimate, *, columns=None, max_iterations=100, toleranc
     return estimate, report, r, H
 
 
-def solve_two_step(problem, estimate, *, max_iterations=5000, tolerance=1e-10, qp_solver="clarabel",
-                   roundoff=1e-6):
-    r"""The paper's alternation, iterated: step 1 (stations, tool; eq. 19) then step 2 (robot; eq. 22).
+def solve_two_step(problem, estimate, *, max_iterations=100, tolerance=1e-10, qp_solver="clarabel",
+                   roundoff=1e-6, step1_iterations=50):
+    r"""The paper's two steps, iterated as separable least squares (variable projection).
 
-    Each step is one exact Gauss-Newton step on its block (damped only if it
-    would not decrease the cost). Converged with the same test as
-    :func:`solve_joint`, on the joint step, so both stop at the same optimum.
+    Step 1 (stations and tool points, eq. 19): fitted to convergence for the
+    current robot parameters :math:`\pi`. Step 2 (robot parameters, eq. 22): the
+    Gauss-Newton step of the *reduced* problem, in which step 1's unknowns n
+    follow :math:`\pi` (Kaufman's variable projection):
+
+    .. math::
+        S = N_{\pi\pi} - N_{\pi n} N_{nn}^{-1} N_{n\pi}, \quad
+        \tilde g = g_\pi - N_{\pi n} N_{nn}^{-1} g_n, \qquad
+        \min_{\delta\pi}\ \delta\pi^T S\, \delta\pi - 2 \tilde g^T \delta\pi
+        \ \text{s.t.}\ lb \le \pi + \delta\pi \le ub,
+        \qquad \delta n = N_{nn}^{-1} (g_n - N_{n\pi} \delta\pi)
+
+    (damped as Levenberg-Marquardt when it does not lower the cost). The plain
+    alternation (step 2 with the stations and tool held) converges linearly at
+    a rate set by the correlation between the two groups: thousands of
+    alternations where the poses are few (a 6-pose kr270 plan); this one
+    converges like :func:`solve_joint`, to the same optimum, by the same test.
 
     Returns
     -------
-    estimate, report, r, H : as :func:`solve_joint`; ``report.iterations`` counts alternations,
-    ``step1_iterations`` and ``step2_iterations`` the block steps taken.
+    estimate, report, r, H : as :func:`solve_joint`; ``report.iterations`` counts step-2 steps
+    (each after its step 1), ``step1_iterations`` the Gauss-Newton iterations of all the step 1s,
+    ``step2_iterations`` the accepted step-2 steps.
     """
     n_x = problem.unknowns.size
     all_columns = np.arange(n_x)
     params = np.arange(problem.unknowns.n_parameters)
     nuisance = np.arange(problem.unknowns.n_parameters, n_x)
-    r, H = problem.linearize(estimate)
-    normal = NormalEquations.from_linearization(r, H)
-    report = SolveReport(normal.cost, 0, False)
+    report = SolveReport(0.0, 0, False)
+    damping = 0.0
     for _ in range(max_iterations + 1):
+        # step 1: stations and tool for the current robot
+        estimate, step1, r, H = solve_joint(problem, estimate, columns=nuisance, max_iterations=step1_iterations,
+                                            tolerance=tolerance, qp_solver=qp_solver)
+        report.step1_iterations += step1.iterations
+        if nuisance.size and params.size:   # solve_joint(columns=nuisance) leaves the robot columns out
+            r, H = problem.linearize(estimate)
+        normal = NormalEquations.from_linearization(r, H)
+        report.history.append(normal.cost)
         x = problem.x_vector(estimate)
-        step = build_step(normal, all_columns, x, problem.lower, problem.upper, 0.0)
-        dx0, _ = solve_step(step, qp_solver)
+        dx0, _ = solve_step(build_step(normal, all_columns, x, problem.lower, problem.upper, 0.0), qp_solver)
         pred0 = _predicted_reduction(normal, all_columns, dx0)
         if _converged(pred0, normal.cost, problem.n_obs, tolerance):
             report.converged = True
             break
-        if report.iterations == max_iterations:
+        if report.iterations == max_iterations or not params.size:
             break
-        moved_any = False
-        if nuisance.size:
-            estimate, _, _, moved = _lm_step(problem, estimate, normal, nuisance, x, qp_solver, 0.0)
-            report.step1_iterations += int(moved)
-            moved_any |= moved
-        if params.size:
-            if moved_any:
-                r, H = problem.linearize(estimate)
-                normal = NormalEquations.from_linearization(r, H)
-                x = problem.x_vector(estimate)
-            estimate, _, _, moved = _lm_step(problem, estimate, normal, params, x, qp_solver, 0.0)
-            report.step2_iterations += int(moved)
-            moved_any |= moved
+        # step 2: the reduced Gauss-Newton step on the robot parameters, the nuisance following
+        estimate, damping, moved = _reduced_step(problem, estimate, normal, params, nuisance, x, qp_solver,
+                                                 damping)
         report.iterations += 1
-        r, H = problem.linearize(estimate)
-        normal = NormalEquations.from_linearization(r, H)
-        report.history.append(normal.cost)
-        if not moved_any:
+        report.step2_iterations += int(moved)
+        if not moved:
             report.converged = pred0 <= roundoff * normal.cost
             break
     report.cost = normal.cost
     report.normal = normal
     return estimate, report, r, H
+
+
+def _reduced_step(problem, estimate, normal, params, nuisance, x, qp_solver, damping, max_damping=1e12):
+    """One accepted step 2 of :func:`solve_two_step`; returns (estimate, damping, moved)."""
+    N, g = normal.N, normal.g
+    Nnn = N[np.ix_(nuisance, nuisance)]
+    Nnp = N[np.ix_(nuisance, params)]
+    try:
+        C = np.linalg.cholesky(Nnn)
+        A = np.linalg.solve(C.T, np.linalg.solve(C, np.column_stack([Nnp, g[nuisance]])))
+    except np.linalg.LinAlgError:
+        A = np.linalg.lstsq(Nnn, np.column_stack([Nnp, g[nuisance]]), rcond=None)[0]
+    K, kn = A[:, :-1], A[:, -1]                      # N_nn^-1 N_np, N_nn^-1 g_n
+    reduced = NormalEquations(np.zeros((x.size, x.size)), np.zeros(x.size), normal.cost)
+    reduced.N[np.ix_(params, params)] = N[np.ix_(params, params)] - Nnp.T @ K
+    reduced.g[params] = g[params] - Nnp.T @ kn
+    scale = np.sqrt(np.clip(np.diag(reduced.N)[params], 0.0, None))
+    scale[scale == 0] = 1.0
+    while True:
+        step = build_step(reduced, params, x, problem.lower, problem.upper, damping, scale)
+        dp, _ = solve_step(step, qp_solver)
+        full = np.zeros(x.size)
+        full[params] = dp
+        full[nuisance] = kn - K @ dp
+        trial = problem.retract(estimate, full)
+        trial_cost = problem.cost(trial)
+        pred = _predicted_reduction(normal, np.arange(x.size), full)
+        if trial_cost < normal.cost or (pred <= 0.0 and trial_cost <= normal.cost):
+            rho = (normal.cost - trial_cost) / pred if pred > 0 else 1.0
+            if damping and rho > 0.75:
+                damping = damping / 10.0 if damping > 1e-9 else 0.0
+            return trial, damping, True
+        if damping >= max_damping:
+            return estimate, damping, False
+        damping = max(1e-6, damping * 10.0)

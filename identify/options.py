@@ -44,7 +44,7 @@ class IdentifyOptions:
     tracker_noise : (A [mm], B [mm], C [µm per m]) or None
         Per-point covariance (radial / transverse); None: isotropic.
     max_iterations : int or None
-        None: 100 (joint) or 5000 (two-step alternations).
+        None: 100 (Gauss-Newton iterations; two-step: step-2 steps).
     tolerance : float
         Converged when the Gauss-Newton step predicts a relative cost reduction below it.
     sampling : int
@@ -158,10 +158,10 @@ class IdentifyOptions:
 
     @property
     def iteration_limit(self):
-        """``max_iterations``, or the method's default (100 joint, 5000 two-step)."""
+        """``max_iterations``, or the default 100."""
         if self.max_iterations is not None:
             return int(self.max_iterations)
-        return 100 if self.method == "joint" else 5000
+        return 100
 
     def as_dict(self):
         """Plain values (lists, dicts) for a report."""

@@ -44,7 +44,7 @@ class IdentificationResult:
     cost : float
         Weighted sum of squares at the optimum.
     iterations : int
-        Gauss-Newton iterations (two-step: alternations).
+        Gauss-Newton iterations (two-step: step-2 steps, each after its step 1).
     converged : bool
     method : str
         ``"joint"`` or ``"two-step"``.
@@ -55,7 +55,7 @@ class IdentificationResult:
     before_iterations : int
         Iterations of the "before" fit (0 when skipped).
     step_iterations : tuple (int, int)
-        Two-step: block steps of step 1 and step 2 taken.
+        Two-step: Gauss-Newton iterations of all step 1s, accepted step-2 steps.
     condition : float
         Condition number of the column-scaled Jacobian over the free unknowns.
     correlated : list of (str, str, float)

@@ -107,9 +107,9 @@ def test_two_step_reaches_the_joint_optimum(two_station_data, kr270):
     assert abs(two.cost - joint.cost) <= 1e-8 * joint.cost
     assert np.max(np.abs(two.estimate - joint.estimate) / joint.std) < 1e-3
     assert two.step_iterations[0] > 0 and two.step_iterations[1] > 0
-    print(f"\njoint: {joint.iterations} iterations; two-step: {two.iterations} alternations "
+    print(f"\njoint: {joint.iterations} iterations; two-step: {two.iterations} iterations "
           f"(step 1: {two.step_iterations[0]}, step 2: {two.step_iterations[1]})")
-    assert two.iterations > joint.iterations >= 1
+    assert two.iterations <= joint.iterations + 3   # variable projection: no slower than joint
 
 
 def test_two_step_with_an_active_bound_reaches_the_joint_optimum(outside_bound_data, kr270):
