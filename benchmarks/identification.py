@@ -1,11 +1,13 @@
 """Timing of identification: 18 x 3 and 10,000 x 3 configurations x points, in-process and whole command.
 
-Targets (issue 3): under 0.05 s (18 configurations) and under 3 s (10,000) in-process.
+Targets (issue 3): under 0.05 s (18 configurations) and under 3 s (10,000) in-process;
+(issue 13) with outlier detection on 18 x 3 still under 0.05 s, printed beside the plain fit.
 Run after installing: ``python benchmarks/identification.py [--repeats R]``. (Named unlike any
 package: a script's folder comes first on ``sys.path``.)
 """
 
 import argparse
+import dataclasses
 import os
 import subprocess
 import sys
@@ -65,12 +67,22 @@ def main(argv=None):
             rng = np.random.default_rng(n_configs)
             q = feasible_configurations(robot, n_configs, rng)
             m, _ = simulate(robot, q, rng=rng, sigma=0.05, deviation_std=(0.5, 0.03))
-            median, best, result = time_in_process(robot, m, repeats)
+            median, best, result = time_in_process(robot, m, repeats, outliers="off")
             line = (f"{n_configs:>6} configs x 3 points: identify() median {median:.4f} s (best {best:.4f} s), "
                     f"{result.iterations} iterations (+{result.before_iterations} for 'before'), "
-                    f"sigma {result.sigma:.4f} mm")
+                    f"sigma {result.sigma:.4f} mm (plain fit, --outliers off)")
             print(line)
+            med_d, best_d, detected = time_in_process(robot, m, repeats)
+            print(f"{'':>6}   with outlier detection (the default, exclude): median {med_d:.4f} s "
+                  f"(best {best_d:.4f} s), ratio {med_d / median:.2f} to the plain fit, "
+                  f"{len(detected.outliers)} flagged")
             if n_configs == 18:
+                xyz = m.xyz.copy()
+                xyz[7] += (0.0, 3.0, 0.0)
+                med_o, best_o, bad = time_in_process(robot, dataclasses.replace(m, xyz=xyz), repeats)
+                print(f"{'':>6}   with one point +3 mm (found and excluded, refit): median {med_o:.4f} s "
+                      f"(best {best_o:.4f} s), ratio {med_o / median:.2f}, "
+                      f"{sum(o['excluded'] for o in bad.outliers)} excluded")
                 med2, _, two = time_in_process(robot, m, max(3, repeats // 4), method="two-step")
                 print(f"{'':>6}   two-step: median {med2:.4f} s, {two.iterations} iterations "
                       f"(step 1: {two.step_iterations[0]}, step 2: {two.step_iterations[1]}), "
