@@ -79,9 +79,10 @@ def test_leave_one_pose_out_residuals_are_the_deleted_residuals(kr270):
 def test_cv_estimates_the_error_of_new_measurements_at_new_poses(kr270):
     """4 seeds, 20 poses, K = 4: mean CV distance RMS within 20 % of new poses' (300 each, true robot + noise).
 
-    benchmarks/cross_validation.py: ratio 0.995 over 50 seeds at 30 poses (1.075 at 18), per-seed
-    ratios within [0.95, 1.18]. With a per-seed spread below 0.06, a 4-seed mean 0.2 off is more
-    than 6 standard errors (false failure < 1e-6). Bug caught: CV on the training rows (ratio
+    benchmarks/cross_validation.py (50 seeds): ratio of means 1.056 / 1.021 at 18 / 30 poses,
+    per-seed ratios within [0.82, 1.25] / [0.92, 1.14]. With a per-seed std below 0.1 the 4-seed
+    mean has a standard error below 0.05: 0.2 off is more than 4 of them (false failure < 1e-4).
+    Bug caught: CV on the training rows (ratio
     about sqrt(1 - h) / sqrt(1 + h) ~ 0.77 for the mean leverage h = 0.25 of 20 poses), residuals
     of the wrong rows.
     """
