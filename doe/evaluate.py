@@ -170,7 +170,10 @@ def default_identifier(robot, measurements, *, known=None, fix=()):
     """
     import identify
 
-    options = identify.IdentifyOptions(known=known, fix=fix, before=False, residual_analysis=False)
+    # Simulated clean data: the trial measures the fit that M^-1 predicts (all rows), so no outlier
+    # search (it would also leave out about alpha of the trials' rows, and costs time).
+    options = identify.IdentifyOptions(known=known, fix=fix, before=False, residual_analysis=False,
+                                       outliers="off")
     result = identify.identify(robot, measurements, options)
     if not getattr(result, "converged", True):
         raise RobocalError("identification did not converge")
