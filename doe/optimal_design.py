@@ -37,6 +37,8 @@ __all__ = ["design", "design_at", "DesignSpace", "minimum_poses", "check_candida
 
 #: Distinct poses above which the comparison (D-optimal) plan is not refined.
 COMPARISON_REFINE_LIMIT = 24
+#: The comparison plan's exchange stops within this D-efficiency of its relaxed optimum.
+COMPARISON_TOLERANCE = 1e-2
 
 
 def _rigid_dof(tool_points):
@@ -274,12 +276,13 @@ class DesignSpace:
                                            np.union1d(top, spread))
         return self._pools[name]
 
-    def exact(self, name, N, poses=None, all_starts=False):
-        """Exact design(s) on the candidates (rounding or greedy start + exchange): doe.rounding.ExactDesign."""
+    def exact(self, name, N, poses=None, all_starts=False, tolerance=1e-3):
+        """Exact design(s) on the candidates (rounding or greedy start + exchange, good enough within
+        ``tolerance`` of the relaxed optimum): doe.rounding.ExactDesign."""
         pool = self._pool(name)
         rd = self.relaxed(name)
         return exact_design(self.rows.rows(pool), pool, rd.weights[pool], self.criterion(name), N, poses=poses,
-                            all_starts=all_starts, relaxed_optimal=True)
+                            all_starts=all_starts, relaxed_optimal=True, tolerance=tolerance)
 
     def rho0(self, q, repeats=None, station=None, visible=None):
         """rho0 [mm] of a :class:`~doe.plan.Plan`, or of poses q (m, n_joints) with repeats (m,)
@@ -308,18 +311,19 @@ class DesignSpace:
         trackers = {sid: self.feasibility.trackers[every.index(sid)] for sid in ids}
         return Plan(q, repeats, (), stations, trackers, self.visible[indices].copy())
 
-    def plan(self, name, N, poses=None, refine=True, refine_starts=2, refine_limit=None):
+    def plan(self, name, N, poses=None, refine=True, refine_starts=2, refine_limit=None, tolerance=1e-3):
         """Exact plan of criterion ``name``, refined; returns (Plan, unrefined rho0, refined flag).
 
         The exact designs of the first ``refine_starts`` starts are refined (local optima of the
         refinement depend on where it starts) and the best refined one is kept; with
-        ``refine_limit``, only plans of at most that many distinct poses are.
+        ``refine_limit``, only plans of at most that many distinct poses are. ``tolerance``: see
+        :func:`doe.rounding.exact_design`.
         """
         with single_threaded_blas():
-            return self._plan(name, N, poses, refine, refine_starts, refine_limit)
+            return self._plan(name, N, poses, refine, refine_starts, refine_limit, tolerance)
 
-    def _plan(self, name, N, poses, refine, refine_starts, refine_limit):
-        designs = self.exact(name, N, poses, all_starts=True)
+    def _plan(self, name, N, poses, refine, refine_starts, refine_limit, tolerance):
+        designs = self.exact(name, N, poses, all_starts=True, tolerance=tolerance)
         crit = self.criterion(name)
         best = None
         for ex in designs[:max(1, refine_starts) if refine else 1]:
@@ -663,9 +667,10 @@ def _result(space, N, poses, criterion, refine, random_plans, seed, t0, timings,
     else:
         space.relaxed("D", method="first-order")
         # A comparison: its refinement is skipped for plans of many poses (the D optimum spreads
-        # over 100+ kr270 poses at large N, and refining them costs more than the design).
+        # over 100+ kr270 poses at large N, and refining them costs more than the design), and
+        # its exchange stops within 1% of the relaxed D optimum.
         d_plan, _, _ = space.plan("D", N, poses, refine=refine, refine_starts=1,
-                                  refine_limit=COMPARISON_REFINE_LIMIT)
+                                  refine_limit=COMPARISON_REFINE_LIMIT, tolerance=COMPARISON_TOLERANCE)
         d_rho0 = space.rho0(d_plan)
     rand = space.random_rho0(N, random_plans, seed)
     timings["comparison"] = time.perf_counter() - t
