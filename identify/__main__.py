@@ -91,10 +91,34 @@ def get_export_parser():
     return p
 
 
+def get_compare_parser():
+    p = OneLineArgumentParser(prog="python -m identify compare",
+                              description="Fit and cross-validate candidate models (geometric, gravity "
+                                          "compliance, harmonics); choose by the one-standard-error rule.")
+    p.add_argument("measurements", metavar="MEAS.csv")
+    p.add_argument("--robot", default="kr270", help="built-in name or robot TOML file (default kr270)")
+    p.add_argument("--models", default=None, metavar="LIST",
+                   help="comma-separated models (default geometric,gravity,harmonic1,gravity+harmonic1)")
+    p.add_argument("--cv", type=int, default=6, metavar="K", help="folds of the cross-validation by pose (default 6)")
+    p.add_argument("-o", "--output", default="compare.json", metavar="compare.json",
+                   help="report to write (default compare.json)")
+    p.add_argument("--write-robot", default=None, metavar="FILE", help="write the chosen model's robot file")
+    p.add_argument("--known", default=None, metavar="G", help="none, base, tool or base,tool (default: robot file)")
+    p.add_argument("--fix", default="", metavar="NAMES", help="comma-separated parameters held at nominal")
+    p.add_argument("--tracker-noise", default=None, metavar="A,B,C",
+                   help="radial std A mm, transverse std B mm + C um per m of distance")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fold assignment (default 0)")
+    return p
+
+
 def main(argv=None):
     from model.cli_support import run_command
 
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "compare":
+        args = get_compare_parser().parse_args(argv[1:])
+        from .compare_command import run as run_compare
+        return run_command(run_compare, args, "python -m identify compare")
     if argv and argv[0] == "compensate":
         args = get_compensate_parser().parse_args(argv[1:])
         from .compensate_command import run

@@ -71,9 +71,9 @@ def test_compliance_estimates_are_honest_and_the_geometric_fit_is_not(kr270, gra
         m, _ = simulate(gravity, poses, rng=np.random.default_rng(seed), sigma=SIGMA, deviations=truth,
                         deviation_std=(0.5, 0.05, 0.0))
         if seed == 0:
-            geometric = identify(kr270, m, before=False, residual_analysis=False)
+            geometric = identify(kr270, m, before=False, residual_analysis=False, outliers="off")  # wrong on purpose
             assert geometric.sigma > 2.0 * SIGMA
-        r = identify(gravity, m, before=False, residual_analysis=False)
+        r = identify(gravity, m, before=False, residual_analysis=False, outliers="off")
         for name in z:
             k = r.unknowns.index(name)
             z[name].append((r.estimate[k] - C_TRUE[name]) / r.std[k])
