@@ -201,7 +201,7 @@ def _working_k(robot, measurements, k, options, seed):
     return 0
 
 
-def cross_validate(robot, measurements, k, options=None, *, seed=0, folds=None):
+def cross_validate(robot, measurements, k, options=None, *, seed=0, folds=None, progress=None):
     r"""K-fold cross-validation by pose (module docstring).
 
     Parameters
@@ -217,6 +217,8 @@ def cross_validate(robot, measurements, k, options=None, *, seed=0, folds=None):
         For :func:`build_folds`.
     folds : array of int, shape (n_configs,), optional
         Folds from :func:`build_folds` (or the caller's).
+    progress : model.progress.Progress, optional
+        Told the number of training fits done (shown on a terminal).
 
     Returns
     -------
@@ -233,10 +235,12 @@ def cross_validate(robot, measurements, k, options=None, *, seed=0, folds=None):
     options = _train_options(options)
     residuals = np.full((m.n_rows, 3), np.nan)
     try:
-        for f, train, fit in _fold_fits(robot, m, folds, k, options):
+        for done, (f, train, fit) in enumerate(_fold_fits(robot, m, folds, k, options), 1):
             test = ~train
             held = m.select(test)
             residuals[test] = held.xyz - predict(fit, held)
+            if progress is not None:
+                progress.update(done)
     except IdentifiabilityError as e:
         n_poses = np.unique(pose_groups(m)[np.unique(m.config)]).size
         smallest = _working_k(robot, m, k, options, seed)

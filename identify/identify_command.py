@@ -83,7 +83,10 @@ def _cross_validation(robot, measurements, result, options, k):
     if search is not None:
         dropped = search.user_rows | (search.outlier_rows if options.outliers == "exclude" else False)
         kept = measurements.select(~dropped)
-    return cross_validate(robot, kept, k, options.replace(outliers="off"))
+    from model.progress import Progress
+
+    with Progress(k, "cross-validation", unit="folds") as progress:
+        return cross_validate(robot, kept, k, options.replace(outliers="off"), progress=progress)
 
 
 def run(args):
