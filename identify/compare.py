@@ -133,7 +133,7 @@ def one_standard_error_choice(scores):
     return min(within, key=lambda i: (scores[i].unknowns, i))
 
 
-def compare_models(models, measurements, *, folds=6, options=None, seed=0):
+def compare_models(models, measurements, *, folds=6, options=None, seed=0, progress=None):
     """Fit and cross-validate each of ``models`` (list of ModelSpec) on ``measurements``.
 
     Parameters
@@ -145,6 +145,8 @@ def compare_models(models, measurements, *, folds=6, options=None, seed=0):
         exclusion is off (every model fits the same points).
     seed : int
         Seed of the fold assignment (the same folds for every model).
+    progress : model.progress.Progress, optional
+        Told each model as its fit starts and each cross-validation fit (shown on a terminal).
 
     Returns
     -------
@@ -160,7 +162,9 @@ def compare_models(models, measurements, *, folds=6, options=None, seed=0):
     folds_of_config = build_folds(measurements, folds, seed=seed)   # the same folds for every model
     fold_of_row = folds_of_config[measurements.config]
     scores = []
-    for spec in models:
+    for number, spec in enumerate(models, 1):
+        if progress is not None:
+            progress.stage(f"model {spec.name} ({number} of {len(models)})")
         score = ModelScore(spec.name, robot=spec.robot)
         scores.append(score)
         if spec.robot is None:
@@ -178,7 +182,8 @@ def compare_models(models, measurements, *, folds=6, options=None, seed=0):
         score.parameters = result.unknowns.parameter_names
         score.fit_rms = float(result.residuals["after"].overall.distance_rms)
         try:
-            cv = cross_validate(spec.robot, measurements, folds, model_options, folds=folds_of_config)
+            cv = cross_validate(spec.robot, measurements, folds, model_options, folds=folds_of_config,
+                                progress=progress)
         except (CrossValidationError, IdentifiabilityError) as e:
             score.skipped = f"not identifiable in a training fold: {e}"
             continue

@@ -52,7 +52,11 @@ def run(args):
     options = IdentifyOptions(known=parse_known(args.known) if args.known is not None else None, fix=fix,
                               tracker_noise=parse_tracker_noise(args.tracker_noise) if args.tracker_noise else None)
     measurements = _read(args.measurements, robot)
-    comparison = compare_models(specs, measurements, folds=args.cv, options=options, seed=args.seed)
+    from model.progress import Progress
+
+    with Progress(args.cv, "identify compare", unit="folds") as progress:
+        comparison = compare_models(specs, measurements, folds=args.cv, options=options, seed=args.seed,
+                                    progress=progress)
     print(format_table(comparison))
     best = comparison.best_score()
     if best is None:

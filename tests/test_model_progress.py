@@ -57,3 +57,19 @@ def test_joint_origins_are_the_skeleton_of_the_chain():
     gaps = np.linalg.norm(np.diff(o, axis=1), axis=2)
     np.testing.assert_allclose(gaps, np.broadcast_to(gaps[0], gaps.shape), atol=1e-9)
     np.testing.assert_allclose(gaps[0][:3], [350.0, 1150.0, np.hypot(1200.0, 41.0)], atol=1e-9)
+
+
+def test_identify_compare_reports_each_model_and_fold_on_a_terminal():
+    from doe.simulate import simulate
+    from identify.compare import compare_models, parse_models
+
+    robot = load_robot("planar2r")
+    q = np.array([[10.0, 30.0], [100.0, -60.0], [-150.0, 120.0]])
+    m, _ = simulate(robot, q, rng=np.random.default_rng(0), sigma=0.01)
+    out = _Terminal()
+    with Progress(3, "identify compare", unit="folds", stream=out, rate=1e9) as progress:
+        compare_models(parse_models("geometric,harmonic1", robot), m, folds=3, progress=progress)
+    text = out.getvalue()
+    assert "identify compare: model geometric (1 of 2) ..." in text
+    assert "identify compare: model harmonic1 (2 of 2) ..." in text
+    assert "3/3 folds" in text                      # geometric's three training fits counted
