@@ -51,7 +51,9 @@ def run(args):
             robot.parameter_index(name)   # UnknownParameterError names the parameter
     options = IdentifyOptions(known=parse_known(args.known) if args.known is not None else None, fix=fix,
                               tracker_noise=parse_tracker_noise(args.tracker_noise) if args.tracker_noise else None)
-    measurements = _read(args.measurements, robot)
+    from model.units import units_from_args
+
+    measurements = _read(args.measurements, robot, units_from_args(args))
     from model.progress import Progress
 
     with Progress(args.cv, "identify compare", unit="folds") as progress:

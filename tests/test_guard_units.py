@@ -85,3 +85,23 @@ def test_input_units_convert_revolute_angles_and_prismatic_lengths():
     q = InputUnits(length="in", angle="rad").joints_to_spec([[2.0, math.pi / 2]], Gantry())
     np.testing.assert_allclose(q, [[50.8, 90.0]], rtol=1e-15)
     np.testing.assert_allclose(InputUnits(length="cm").lengths_to_spec([1.0, 2.0, 3.0]), [10.0, 20.0, 30.0])
+
+
+def test_compare_reads_measurements_with_the_unit_flags(tmp_path, capsys):
+    # identify compare reads a measurement file too: metres are an error naming --length-unit m.
+    from identify.measurements import measurements_to_csv, read_measurements
+
+    plan = tmp_path / "plan.csv"
+    plan.write_text(PLAN_DEG)
+    meas = tmp_path / "m.csv"
+    assert run_cli(doe_main, ["simulate", plan, "--robot", "planar2r", "-o", meas], capsys)[0] == 0
+    import model
+    from dataclasses import replace
+
+    m = read_measurements(meas, model.load_robot("planar2r"))
+    metres = tmp_path / "m_in_m.csv"
+    metres.write_text(measurements_to_csv(replace(m, xyz=m.xyz / 1000.0)))
+    status, _, err = run_cli(identify_main, ["compare", metres, "--robot", "planar2r", "-o", tmp_path / "c.json"],
+                             capsys)
+    _one_line_error(status, err, "m_in_m.csv", "--length-unit m")
+    assert not (tmp_path / "c.json").exists()
