@@ -38,6 +38,14 @@ def read_bounds(path, robot):
         lo, hi = float(value[0]), float(value[1])
         if math.isnan(lo) or math.isnan(hi) or lo > hi:
             raise DataFileError(path, f"{name}: bounds [{lo:g}, {hi:g}] must satisfy lo <= hi")
+        from model.ranges import MAX_JOINT_DEG, MAX_MODEL_LENGTH_MM
+
+        unit = robot.parameter_units[robot.parameter_index(name)]
+        limit = MAX_MODEL_LENGTH_MM if unit == "mm" else MAX_JOINT_DEG if unit == "deg" else 1e6
+        for v in (lo, hi):
+            if math.isfinite(v) and abs(v) > limit:   # +-inf means unbounded
+                raise DataFileError(path, f"{name}: bound {v:g} {unit} is not physically sensible (at most "
+                                          f"{limit:g} {unit} in magnitude; use inf for no bound)")
         out[name] = (lo, hi)
     return out
 

@@ -9,7 +9,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .errors import UserError
+from .errors import RobocalError, UserError
 
 __all__ = ["OneLineArgumentParser", "run_command", "write_text_atomic", "write_bytes_atomic", "write_files_atomic", "check_outputs",
            "robot_input", "parse_test_poses",            "parse_names", "parse_joint_values"]
@@ -51,6 +51,11 @@ def run_command(function, args, prog):
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
+    except RobocalError as e:
+        # A numerical backend failed with no fallback (SolverError): one line, status 1, no traceback.
+        print(f"{prog}: error: {e} (a numerical failure, not a mistake in the input as far as robocal can "
+              "tell; please report it with the input files)", file=sys.stderr)
+        return 1
     except OSError as e:
         if e.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EFBIG, errno.EROFS, errno.EBADF):
             raise

@@ -34,6 +34,7 @@ def inputs(tmp_path_factory):
     (d / "coordinate.csv").write_text("\n".join(lines[:row] + [",".join(cells)] + lines[row + 1:]) + "\n")
     (d / "joint.csv").write_text(PLANAR_PLAN.replace("10,80", "1e308,80"))
     (d / "dup_q1.csv").write_text("q1,q2,q1\n10,20,30\n")
+    (d / "bounds.toml").write_text("px1 = [1e300, 1e308]\n")
     (d / "kr_plan.csv").write_text("pose,q1,q2,q3,q4,q5,q6,repeats\n1,0,-90,90,0,45,0,1\n")
     (d / "huge.csv").write_text("7" * 45_000_000)                # 45 MB, one line, no newline
     (d / "long_line.csv").write_text("q1,q2\n" + "1" * 200_000 + "\n")  # past the csv field limit
@@ -63,6 +64,8 @@ CASES = [
     (doe_main, "design --robot planar2r --candidates-file {d}/long_line.csv -o {out}/p.csv --report {out}/d.json",
      ["long_line.csv:2", "not a CSV"]),
     (identify_main, "{d}/m.csv --robot planar2r --sampling 1 -o {out}/r.json", ["--sampling 1", "40"]),
+    (identify_main, "{d}/m.csv --robot planar2r --bounds {d}/bounds.toml -o {out}/r.json",
+     ["bounds.toml", "px1", "not physically sensible"]),   # was a SolverError traceback
     (doe_main, "design --robot planar2r --candidates-file {d}/dup_q1.csv -o {out}/p.csv --report {out}/d.json",
      ["dup_q1.csv:1", "'q1' appears twice"]),
     # Another robot's plan: refused before any output exists (-o and --truth both untouched).
@@ -103,3 +106,18 @@ def test_sensible_large_values_still_pass(inputs, tmp_path, capsys):
                      .replace("limits = [-180.0, 180.0]", "limits = [-540.0, 540.0]", 1))
     assert run_cli(model_main, ["show", robot], capsys)[0] == 0
     assert run_cli(doe_main, ["evaluate", inputs / "plan.csv", "--robot", robot, "--sigma", "1"], capsys)[0] == 0
+
+
+def test_a_numerical_failure_is_one_line_without_traceback(inputs, tmp_path, capsys, monkeypatch):
+    # A backend failure with no fallback (SolverError) is not the user's mistake: status 1, one line.
+    import identify.identification as identification
+    from model.errors import SolverError
+
+    def failing(*args, **kwargs):
+        raise SolverError("QP solver 'clarabel' found no solution of a bounded least-squares step")
+
+    monkeypatch.setattr(identification, "identify", failing)
+    status, _, err = run_cli(identify_main, [inputs / "m.csv", "--robot", "planar2r", "-o", tmp_path / "r.json"],
+                             capsys)
+    assert status == 1 and len(err.splitlines()) == 1 and "clarabel" in err and "Traceback" not in err, err
+    assert listing(tmp_path) == []
