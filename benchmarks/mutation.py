@@ -7,6 +7,7 @@ each is either a missing test or an equivalent mutant (say which in the commit).
     python -m pip install mutmut
     python benchmarks/mutation.py                       # every target below
     python benchmarks/mutation.py doe/rounding.py       # one module
+    python benchmarks/mutation.py doe/criteria.py --only 'doe.criteria.x_make_criterion*'
     python benchmarks/mutation.py --list                # the targets and their tests
 
 The project is copied (tracked files only) to a scratch folder whose ``pyproject.toml``
@@ -50,8 +51,9 @@ def _copy_project(dest):
             shutil.copy2(src, dest / rel)
 
 
-def run_module(module, tests, timeout_s):
-    """Run mutmut on ``module`` with ``tests``; returns a dict of counts and the survivors' diffs."""
+def run_module(module, tests, timeout_s, only=()):
+    """Run mutmut on ``module`` with ``tests`` (``only``: mutant name globs, e.g.
+    ``doe.criteria.x_make_criterion*``); returns a dict of counts and the survivors' diffs."""
     with tempfile.TemporaryDirectory(prefix="robocal-mutmut-") as tmp:
         work = Path(tmp)
         _copy_project(work)
@@ -66,7 +68,7 @@ def run_module(module, tests, timeout_s):
         env.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
         start = time.perf_counter()
         try:
-            subprocess.run([sys.executable, "-m", "mutmut", "run"], cwd=work, env=env, capture_output=True,
+            subprocess.run([sys.executable, "-m", "mutmut", "run", *only], cwd=work, env=env, capture_output=True,
                            text=True, timeout=timeout_s)
             finished = True
         except subprocess.TimeoutExpired:
@@ -93,6 +95,8 @@ def main(argv=None):
     p.add_argument("modules", nargs="*", help="modules to mutate (default: every target)")
     p.add_argument("--list", action="store_true", help="print the targets and their tests")
     p.add_argument("--timeout", type=float, default=3600.0, help="seconds per module (default 3600)")
+    p.add_argument("--only", action="append", default=[], metavar="GLOB",
+                   help="mutant names to run, e.g. 'doe.criteria.x_make_criterion*' (repeatable)")
     args = p.parse_args(argv)
     if args.list:
         for module, tests in TARGETS.items():
@@ -108,7 +112,7 @@ def main(argv=None):
         print(f"unknown target(s) {', '.join(unknown)}; --list shows them", file=sys.stderr)
         return 2
     for module in args.modules or TARGETS:
-        r = run_module(module, TARGETS[module], args.timeout)
+        r = run_module(module, TARGETS[module], args.timeout, tuple(args.only))
         c = r["counts"]
         total = sum(c.values())
         print(f"{module}: {total} mutants, killed {c.get('killed', 0)}, survived {c.get('survived', 0)}, "
