@@ -97,3 +97,26 @@ def test_tracker_noise_sigma_is_the_isotropic_equivalent():
     from thresholds import chi2_interval
     lo, hi = chi2_interval(result.dof)
     assert lo / result.dof < result.chi2_dof < hi / result.dof
+
+
+def test_posterior_of_a_small_linear_fit_against_its_closed_form():
+    # y = H x + e with 4 observations of 2 unknowns, the second held on a bound: written out
+    # here, cov = s^2 (h1^T h1)^-1 on the free one with s^2 = cost / (4 - 1), zeros for the held
+    # one, its correlation rows and columns zero (mutmut survivors: zero-variance rows of the
+    # correlation matrix, the degrees of freedom at their smallest).
+    from identify.uncertainty import correlation_matrix, posterior, student_t_quantile
+
+    H = np.array([[1.0, 2.0], [2.0, -1.0], [0.5, 0.3], [1.5, 0.7]])
+    u = posterior(H, 6.0, np.array([True, False]), ("a", "b"))
+    assert u.dof == 3 and u.chi2_dof == pytest.approx(2.0, rel=1e-12)
+    assert u.covariance[0, 0] == pytest.approx(2.0 / np.sum(H[:, 0] ** 2), rel=1e-12)
+    assert u.covariance[1, 1] == 0.0 and u.covariance[0, 1] == 0.0 and u.std[1] == 0.0
+    assert u.t95 == pytest.approx(student_t_quantile(3), rel=1e-12)
+    assert u.half_width[0] == pytest.approx(u.t95 * u.std[0], rel=1e-12)
+    R = correlation_matrix(np.array([[4.0, 0.0, 3.0], [0.0, 0.0, 0.0], [3.0, 0.0, 9.0]]))
+    np.testing.assert_allclose(R, [[1.0, 0.0, 0.5], [0.0, 0.0, 0.0], [0.5, 0.0, 1.0]], atol=1e-15)
+    # One residual degree of freedom is still one; none leaves the scale undetermined.
+    one = posterior(H[:2], 0.5, np.array([True, False]), ("a", "b"))
+    assert one.dof == 1 and one.chi2_dof == pytest.approx(0.5) and np.isfinite(one.t95)
+    none = posterior(H[:2], 0.0, np.array([True, True]), ("a", "b"))
+    assert none.dof == 0 and np.isnan(none.chi2_dof) and none.t95 == np.inf
