@@ -19,12 +19,12 @@ def _warn(message):
     print(f"{PROG}: warning: {message}", file=sys.stderr)
 
 
-def _read(path, robot, units=None):
+def _read(path, robot, units=None, check_length_unit=True):
     from .measurements import MeasurementWarning, read_measurements
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MeasurementWarning)
-        measurements = read_measurements(path, robot, units=units)
+        measurements = read_measurements(path, robot, units=units, check_length_unit=check_length_unit)
     for w in caught:
         if issubclass(w.category, MeasurementWarning):
             _warn(str(w.message))
@@ -117,8 +117,9 @@ def run(args):
     from model.units import units_from_args
 
     units = units_from_args(args)
-    measurements = _read(args.measurements, robot, units)
-    held_out = _read(args.validate, robot, units) if args.validate else None
+    strict = not args.accept_implausible   # accepted: the length scale is marked, not refused
+    measurements = _read(args.measurements, robot, units, strict)
+    held_out = _read(args.validate, robot, units, strict) if args.validate else None
 
     result = identify(robot, measurements, options)
     if args.cv:

@@ -112,7 +112,7 @@ def measurements_to_csv(measurements, comment=None):
     return "\n".join(lines) + "\n"
 
 
-def read_measurements(path, robot, *, joint_tolerance=1e-9, units=None):
+def read_measurements(path, robot, *, joint_tolerance=1e-9, units=None, check_length_unit=True):
     """Read and validate SPEC's measurement CSV for ``robot``.
 
     Parameters
@@ -125,6 +125,9 @@ def read_measurements(path, robot, *, joint_tolerance=1e-9, units=None):
     units : model.units.InputUnits, optional
         Units of the file (``--length-unit``, ``--angle-unit``); default mm and
         deg with the radians check on.
+    check_length_unit : bool
+        Refuse coordinates that look like m, cm or inches (off: the caller
+        accepts implausible data, :mod:`identify.plausibility` then marks them).
 
     Returns
     -------
@@ -152,7 +155,8 @@ def read_measurements(path, robot, *, joint_tolerance=1e-9, units=None):
         text = path.read_text(encoding="utf-8-sig")  # a spreadsheet export may start with a BOM
     except (OSError, UnicodeDecodeError) as e:
         raise DataFileError(path, f"cannot be read ({e})") from e
-    return parse_measurements(text, robot, source=str(path), joint_tolerance=joint_tolerance, units=units)
+    return parse_measurements(text, robot, source=str(path), joint_tolerance=joint_tolerance, units=units,
+                              check_length_unit=check_length_unit)
 
 
 def _cells(line, source="<memory>", number=None):
@@ -172,7 +176,8 @@ def _finite(source, line, column, cell, what):
     return v
 
 
-def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9, units=None):
+def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9, units=None,
+                       check_length_unit=True):
     """Parse and validate measurement CSV ``text`` (see :func:`read_measurements`)."""
     n_joints = robot.n_joints
     joint_columns = [f"q{k}" for k in range(1, n_joints + 1)]
@@ -295,7 +300,8 @@ def parse_measurements(text, robot, *, source="<memory>", joint_tolerance=1e-9, 
 
     check_joint_values(measurements.q, robot, source, config_line)
     check_coordinates(measurements.xyz, source, rows_line)
-    _check_length_unit(measurements, robot)
+    if check_length_unit:
+        _check_length_unit(measurements, robot)
     _warn_suspicious(measurements, robot, config_line)
     return measurements
 

@@ -198,3 +198,14 @@ def test_export_refuses_a_result_that_did_not_converge(clean, tmp_path, capsys):
                                              "-o", tmp_path / "robot.toml"], capsys)
     assert status == 2 and len(err.splitlines()) == 1 and "did not converge" in err, err
     assert not (tmp_path / "robot.toml").exists()
+
+
+def test_accepted_unit_mistake_is_fitted_and_marked(clean, tmp_path, capsys):
+    # --accept-implausible applies to the length scale too: fitted as given, marked, scale reported.
+    path = tmp_path / "cm.csv"
+    path.write_text(measurements_to_csv(replace(clean, xyz=clean.xyz * 0.1)))
+    status, _, err = run_cli(identify_main, [path, "-o", tmp_path / "r.json", "--accept-implausible"], capsys)
+    assert status == 0, err
+    assert any("IMPLAUSIBLE" in line and "--length-unit cm" in line for line in err.splitlines()), err
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert doc["plausible"] is False and doc["plausibility"]["length_scale"] == pytest.approx(0.1, rel=0.01)
