@@ -83,7 +83,10 @@ def generate_candidates(robot, K, seed=0, *, method="sobol", max_draws=None, fea
         m = int(2 ** math.ceil(math.log2(want))) if method == "sobol" else int(want)
         u = engine.random(m)
         q = lim[:, 0] + u * (lim[:, 1] - lim[:, 0])
-        ok = robot.within_workcell(q) if feasibility is None else feasibility.admissible(q)
+        ok = np.empty(m, dtype=bool)
+        for a in range(0, m, 65536):                 # bounded memory: 10^6 candidates draw 2^21 poses
+            qa = q[a:a + 65536]
+            ok[a:a + 65536] = robot.within_workcell(qa) if feasibility is None else feasibility.admissible(qa)
         drawn += m
         kept.append(q[ok])
         n_kept += int(ok.sum())
