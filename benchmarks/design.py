@@ -244,6 +244,14 @@ def feasibility_cases(candidates=10000, seed=0):
             per = ", ".join(f"{sid}: {int(np.sum(plan.repeats[st == k]))}" for k, sid in enumerate(f.station_ids))
             extra = (f"; visible points per measurement {np.sum(plan.points * plan.repeats[:, None]) / r.measurements:.2f}"
                      f" of {robot.n_points}; measurements per station {per}")
+        if f.has_trackers and f.trackers.shape[0] == 1:
+            # The Monte Carlo of doe evaluate on the same partial data (each pose's visible points).
+            from doe.evaluate import evaluate
+
+            ev = evaluate(robot, plan, trials=200, seed=seed)
+            lo, hi = ev.mc_ci95
+            extra += (f"; doe evaluate 200 trials: Monte Carlo {ev.mc_rho0 * 1000:.3f} um "
+                      f"[{lo * 1000:.3f}, {hi * 1000:.3f}] vs predicted {ev.rho0 * 1000:.3f} um")
         lines.append(f"{label}: rho0 {r.rho0 * 1000:.3f} um (bound {r.bound * 1000:.3f} um), {r.poses} poses, "
                      f"{on_limit} joint values on a limit, constraints hold: {ok}{extra}; "
                      f"{r.candidates} candidates, {wall:.1f} s wall, {cpu:.1f} s CPU")

@@ -109,6 +109,10 @@ def run(args):
     result = evaluate(robot, plan, test_poses=test_poses, sigma=args.sigma, known=known, fix=fix,
                       trials=args.trials, seed=args.seed, progress=progress, source=str(args.plan))
     print(f"plan {args.plan}: {plan.measurements} measurements, {plan.poses} poses, sigma {args.sigma} mm")
+    if plan.has_stations:
+        seen = int(np.sum(plan.visible(robot.n_points) * plan.repeats[:, None]))
+        print(f"stations {','.join(plan.station_ids)} and the points each pose shows from the plan "
+              f"({seen} of {plan.measurements * robot.n_points} points measured)")
     print(f"rho0 predicted       {result.rho0:.6f} mm")
     if result.trials:
         if result.failures >= result.trials:
