@@ -21,6 +21,7 @@ import numpy as np
 from doe.simulate import simulate
 from identify import identify
 from model import load_robot
+from model.errors import OutlierError
 
 
 def feasible_configurations(robot, n, rng):
@@ -67,14 +68,18 @@ def injected(robot, seeds, n_configs, sigma):
     print(f"\nInjected gross errors: kr270, {n_configs} random configs x 3 points, sigma {sigma} mm, "
           f"{seeds} seeds each")
     for scenario in ("one point +3 mm", "2% points +5 mm", "one config +2 mm"):
-        exact, worst, same, times, extra, missed = 0, [], [], [], 0, 0
+        exact, worst, same, times, extra, missed, refused = 0, [], [], [], 0, 0, 0
         for seed in range(seeds):
             rng = np.random.default_rng(10_000 + seed)
             q = feasible_configurations(robot, n_configs, rng)
             m, _ = simulate(robot, q, rng=rng, sigma=sigma, deviation_std=(0.5, 0.03))
             bad, rows = inject(m, rng, scenario)
             t = time.perf_counter()
-            result = identify(robot, bad)
+            try:
+                result = identify(robot, bad)
+            except OutlierError:          # more than the cap flagged: counted as not exact
+                refused += 1
+                continue
             times.append(time.perf_counter() - t)
             excluded = result.outlier_search.outlier_rows
             exact += bool(np.array_equal(excluded, rows))
@@ -86,7 +91,7 @@ def injected(robot, seeds, n_configs, sigma):
             worst.append(np.max(np.abs(result.estimate - clean.estimate) / clean.std))
         worst, same = np.array(worst), np.array(same)
         print(f"  {scenario:<18}: exactly the injected rows excluded in {exact}/{seeds} "
-              f"(rows missed {missed}, extra rows excluded {extra})")
+              f"(rows missed {missed}, extra rows excluded {extra}; refused as over the cap: {refused})")
         print(f"  {'':<18}  max over unknowns |estimate - fit without the injected rows| / std: max "
               f"{same.max():.2g} (<= 1 in {np.sum(same <= 1)}/{seeds}); against the fit of the data before "
               f"injection (all rows): median {np.median(worst):.3f}, max {worst.max():.3f} "
@@ -142,15 +147,18 @@ def main(argv=None):
     parser.add_argument("--clean-seeds", type=int, default=1000)
     parser.add_argument("--large-seeds", type=int, default=20)
     parser.add_argument("--linearised-draws", type=int, default=500)
+    parser.add_argument("--configs", type=int, default=50, help="configs of the injected-error data sets")
     args = parser.parse_args(argv)
     robot = load_robot("kr270")
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")
-    injected(robot, args.seeds, 50, 0.05)
+    if args.seeds:
+        injected(robot, args.seeds, args.configs, 0.05)
     alpha = 0.01
     print(f"\nClean data, alpha {alpha}: fraction of data sets with any point or config flagged")
-    clean_rate(robot, args.clean_seeds, 18, alpha, sigma=0.05)
-    clean_rate(robot, args.clean_seeds // 2, 50, alpha, tracker_noise=(0.05, 0.01, 5.0), stations=2,
-               missing=0.1)
+    if args.clean_seeds:
+        clean_rate(robot, args.clean_seeds, 18, alpha, sigma=0.05)
+        clean_rate(robot, args.clean_seeds // 2, 50, alpha, tracker_noise=(0.05, 0.01, 5.0), stations=2,
+                   missing=0.1)
     if args.large_seeds:
         clean_rate(robot, args.large_seeds, 10_000, alpha, sigma=0.05)
     if args.linearised_draws:
