@@ -133,6 +133,7 @@ def _deviation_figure(document):
         ax.set_yticks(y)
         ax.set_yticklabels([p["name"] for p in ps], fontsize=8)
         ax.set_xlabel(f"deviation from nominal [{unit}]")
+        ax.xaxis.set_major_locator(plt.MaxNLocator(5 if len(groups) < 3 else 4))
     fig.tight_layout()
     return figure(fig, "Identified deviations with their 95 % intervals (Student t); red: on a bound "
                        "(its interval is not a confidence interval).", "deviations with 95% intervals")
