@@ -147,6 +147,10 @@ def read_program(path, robot, orientation=None, units=None):
     if not table:
         raise DataFileError(path, "empty targets file; expected a header with q1..qN or x,y,z and orientation")
     line, header = table[0]
+    repeated = sorted({h for h in header if h and header.count(h) > 1})
+    if repeated:
+        raise DataFileError(path, f"column {repeated[0]!r} appears twice in the header; which one holds the "
+                                  "values is ambiguous: remove or rename one", line)
     if not all(c in header for c in ("x", "y", "z")):
         if any(c in header for c in ("x", "y", "z")):
             missing = [c for c in ("x", "y", "z") if c not in header]

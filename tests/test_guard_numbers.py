@@ -96,6 +96,10 @@ def test_duplicate_q1_column_in_targets_is_refused(inputs, capsys):
     status, out, err = run_cli(identify_main, ["compensate", inputs / "dup_q1.csv", "--result", result,
                                                "--position-only"], capsys)
     assert status == 2 and len(err.splitlines()) == 1 and "'q1' appears twice" in err and out == "", err
+    cartesian = inputs / "dup_x.csv"
+    cartesian.write_text("x,y,z,rx,ry,rz,x\n1500,0,1000,0,0,0,1400\n")
+    status, out, err = run_cli(identify_main, ["compensate", cartesian, "--result", result], capsys)
+    assert status == 2 and len(err.splitlines()) == 1 and "'x' appears twice" in err and out == "", err
 
 
 def test_sensible_large_values_still_pass(inputs, tmp_path, capsys):
