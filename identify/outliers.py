@@ -462,6 +462,7 @@ def find_outliers(problem, estimate, free, user_rows, options, *, search=True, m
     seen = []
     current = start
     rounds = 0
+    stable = False
     for rounds in range(1, max_rounds + 1):
         kept = tested & ~out
         try:
@@ -472,11 +473,14 @@ def find_outliers(problem, estimate, free, user_rows, options, *, search=True, m
         seen.append(out)
         new_out = test.flagged_rows
         if np.array_equal(new_out, out):
+            stable = True
             break
         if any(np.array_equal(new_out, s) for s in seen):  # a cycle: keep the larger exclusion
             out = out | new_out
             continue
         out = new_out
+    if not stable:   # out of rounds: report the set the last test was made without
+        out = seen[-1]
     return OutlierSearch(out, user_rows, test, _distances(problem, current), current, rounds=rounds,
                          robust_start=True, alpha=alpha, irls_rounds=irls_rounds)
 
