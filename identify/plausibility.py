@@ -160,8 +160,8 @@ def data_length_scale(measurements, robot):
 
 
 def scale_problem(scale, tolerance=SCALE_TOLERANCE):
-    """The problem phrase for a data length ``scale`` (None when within ``tolerance`` of 1), and
-    whether it suggests a unit."""
+    """The problem phrase for a data length ``scale`` (None when within ``tolerance`` of 1); it names
+    ``--length-unit U`` when the scale is within ``tolerance`` of 1 mm per unit U."""
     if not np.isfinite(scale) or abs(scale - 1.0) <= tolerance:
         return None
     for unit, mm in LENGTH_UNITS_MM.items():
