@@ -132,11 +132,13 @@ def test_tradeoff_for_18_measurements(default_design):
     assert np.all(np.isfinite(rho))
     # Section 6.3: repeating a few optimal poses costs little once m is well above its minimum
     # (5 here, for 33 unknowns): within 10 % from m = 9. m = 6 once showed 3.54 um (within 6 %),
-    # but that plan's M had condition 1e9 and its Monte-Carlo rho0 was 43 um; plans whose
-    # prediction holds at the deviation prior (doe.robustness) give about 4 um there, confirmed
-    # by Monte Carlo.
+    # but that plan's M had condition 1e9 and its Monte-Carlo rho0 was 43 um.  The bound for
+    # m = 6 comes from an independent Monte Carlo (doe.evaluate) of the trade-off's m = 6 plan (default margins,
+    # 1,000 trials, seed 11): 3.851 um +- 0.051 (SE) against the predicted 3.836 um, i.e. the
+    # m = 6 plan really costs 13.5 % +- 1.5 %; 3.29 SE above that is 1.19 x the default rho0.
+    # A plan predicted cheaper than that again must first be confirmed by Monte Carlo.
     assert np.all(rho[2:] <= 1.10 * default_design.rho0)
-    assert rho[1] <= 1.30 * default_design.rho0
+    assert rho[1] <= 1.19 * default_design.rho0
     assert rho[0] > rho[-1]
 
 
