@@ -35,6 +35,8 @@ __all__ = ["design", "design_at", "DesignSpace", "minimum_poses", "check_candida
            "tradeoff_poses"]
 
 
+#: Largest N designed (issue 15: N up to 1e5 in seconds; beyond 1e6, repeat a plan).
+MAX_MEASUREMENTS = 10 ** 6
 #: Distinct poses above which the comparison (D-optimal) plan is not refined.
 COMPARISON_REFINE_LIMIT = 24
 #: The comparison plan's exchange stops within this D-efficiency of its relaxed optimum.
@@ -363,10 +365,14 @@ class DesignSpace:
         """Median rho0 [mm] of ``n_plans`` plans of N candidates drawn uniformly."""
         rng = np.random.default_rng(seed)
         replace = self.K < N
-        idx = np.stack([rng.choice(self.K, size=N, replace=replace) for _ in range(n_plans)])
         crit = self.criterion("test-pose")
-        M = _count_information(self.rows, idx)
-        phi = crit.value(M)
+        group = max(1, min(n_plans, 10 ** 7 // N))              # draws held at once (memory)
+        phi = []
+        for start in range(0, n_plans, group):
+            idx = np.stack([rng.choice(self.K, size=N, replace=replace)
+                            for _ in range(min(group, n_plans - start))])
+            phi.append(crit.value(_count_information(self.rows, idx)))
+        phi = np.concatenate(phi)
         return float(np.median(self.sigma * np.sqrt(phi)))
 
     def plan_criteria(self, plan):
@@ -408,6 +414,11 @@ def _check_design_inputs(robot, measurements, poses, sigma, criterion):
         raise UserError(f"--criterion {criterion!r}: expected one of {', '.join(CRITERIA)}")
     if int(measurements) != measurements or measurements < 1:
         raise UserError(f"--measurements {measurements}: expected a positive integer N")
+    if measurements > MAX_MEASUREMENTS:
+        raise UserError(f"--measurements {measurements}: at most {MAX_MEASUREMENTS} (rho0 scales as "
+                        f"1/sqrt(N): the plan for {MAX_MEASUREMENTS} repeated "
+                        f"{measurements / MAX_MEASUREMENTS:g} times has rho0 / "
+                        f"{np.sqrt(measurements / MAX_MEASUREMENTS):.3g})")
     if poses is not None:
         if int(poses) != poses or poses < 1:
             raise UserError(f"--poses {poses}: expected a positive integer M")

@@ -145,3 +145,14 @@ def test_prior_robustness_rejects_a_plan_whose_prediction_fails_away_from_nomina
     # efficiency says rho0 ~ 1/sqrt(e) ~ 6x the prediction there, so mc < 2 pred is as unlikely.
     ev = evaluate(robot, fragile, trials=20, seed=5)
     assert ev.mc_rho0 > 2.0 * ev.rho0
+
+
+def test_more_measurements_than_designed_is_refused_with_a_reason(tmp_path, capsys):
+    # Issue 13: huge N runs fast or is refused with a reason (one line, exit 2, nothing written).
+    plan_path = tmp_path / "plan.csv"
+    status = main(["design", "--measurements", "2000000", "-o", str(plan_path), "--report",
+                   str(tmp_path / "design.json")])
+    err = capsys.readouterr().err
+    assert status == 2 and len(err.strip().splitlines()) == 1
+    assert "--measurements 2000000: at most 1000000" in err and "1/sqrt(N)" in err
+    assert not plan_path.exists()
