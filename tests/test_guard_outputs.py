@@ -80,6 +80,16 @@ def test_output_through_a_symlink_writes_its_target_and_keeps_the_link(files, tm
     assert target.read_text().startswith("{") and listing(tmp_path) == ["link.json", "real.json"]
 
 
+def test_dev_stdout_and_proc_paths_are_written_in_place_never_renamed_over(tmp_path):
+    # Checked without writing: a rename over /dev/stdout (as root) would replace the node itself.
+    from model.cli_support import _writes_directly
+
+    assert _writes_directly("/dev/stdout") and _writes_directly("/proc/self/fd/1")
+    assert not _writes_directly(tmp_path / "new.json")
+    (tmp_path / "old.json").write_text("{}")
+    assert not _writes_directly(tmp_path / "old.json")
+
+
 def test_output_on_a_device_is_written_in_place_not_replaced(files, capsys):
     # A pseudo-terminal's slave is a character device we may write to safely (the master reads it);
     # a rename over it would replace the device node with a regular file.
