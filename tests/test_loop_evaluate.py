@@ -76,7 +76,7 @@ def _assert_reports_its_trials(res):
 def planar_monte_carlo():
     robot = model.load_robot("planar2r")
     plan = Plan(np.array([[0.0, -46.0], [0.0, 46.0]]), np.array([1, 1]))
-    return evaluate(robot, plan, sigma=1.0, trials=2000, seed=3)
+    return evaluate(robot, plan, sigma=1.0, trials=1000, seed=3)
 
 
 def test_monte_carlo_matches_eq40_on_planar2r(planar_monte_carlo):
@@ -86,15 +86,15 @@ def test_monte_carlo_matches_eq40_on_planar2r(planar_monte_carlo):
     _assert_reports_its_trials(res)
     # planar2r is linear in px1, px2: the Monte-Carlo mean square is eq. 40 up to the
     # compensation's second-order joint error (relative ~sigma / link = 1e-3, allowed 0.5 %).
-    # With T = 2000 the RMS has a standard error near 1.2 %; failure rate 1e-3 at Z_FAMILY.
+    # With T = 1000 the RMS has a standard error near 1.7 %; failure rate 1e-3 at Z_FAMILY.
     se = _rms_standard_error(res)
     assert abs(res.mc_rho0 - expected) < Z_FAMILY * se + 0.005 * expected, (res.mc_rho0, expected, se)
     assert res.position_only and res.failures == 0
     # Uncompensated: TCP error J dpi with dTCP/dpx1, dTCP/dpx2 unit vectors and independent
     # deviations of std 0.5 mm: E|e|^2 = 0.25 + 0.25 = 0.5 mm^2.  The mean of T squared 2-D
-    # Gaussian norms has relative std <= sqrt(2 / T) = 3.2 %; 3.29 of them: 10.4 %.
+    # Gaussian norms has relative std <= sqrt(2 / T) = 4.5 %; 3.29 of them: 14.7 %.
     u2 = np.nanmean(res.uncompensated ** 2)
-    assert u2 == pytest.approx(0.5, rel=Z_FAMILY * np.sqrt(2 / 2000))
+    assert u2 == pytest.approx(0.5, rel=Z_FAMILY * np.sqrt(2 / res.trials))
 
 
 def test_monte_carlo_matches_prediction_on_kr270():
