@@ -142,6 +142,8 @@ class Feasibility:
     joint_margin: float = DEFAULT_JOINT_MARGIN
     workcell_margin: float = 0.0
     _cos_acceptance: float = field(default=1.0, repr=False)
+    #: station ids of the trackers when not S1, S2, ... (a design using some placements only)
+    station_labels: tuple = ()
 
     @classmethod
     def build(cls, robot, *, joint_margin=DEFAULT_JOINT_MARGIN, workcell_margin=0.0, trackers=()):
@@ -175,6 +177,8 @@ class Feasibility:
     @property
     def station_ids(self):
         """``S1, S2, ...`` in tracker order (``("S1",)`` without trackers)."""
+        if self.station_labels:
+            return tuple(self.station_labels)
         return tuple(f"S{s}" for s in range(1, max(1, self.trackers.shape[0]) + 1))
 
     @property

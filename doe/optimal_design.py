@@ -12,6 +12,7 @@ one) -> continuous refinement of the poses in joint space -> comparison with
 random plans and the D-optimal plan.
 """
 
+import dataclasses
 import math
 import time
 
@@ -181,8 +182,6 @@ class DesignSpace:
         self.feasibility = Feasibility.build(robot, joint_margin=0.0) if feasibility is None else feasibility
         self.station = None if station is None else np.asarray(station, dtype=int)
         self.visible = None if visible is None else np.asarray(visible, dtype=bool)
-        #: station id of each value of ``station`` (the placements this space uses)
-        self.station_labels = self.feasibility.station_ids
         self.q = robot.check_joints(candidates)
         self.test_poses = robot.check_joints(test_poses)
         self.sigma = float(sigma)
@@ -202,6 +201,11 @@ class DesignSpace:
     @property
     def K(self):
         return self.q.shape[0]
+
+    @property
+    def station_labels(self):
+        """Station id of each value of ``station``: the placements this space uses."""
+        return self.feasibility.station_ids
 
     @property
     def prior(self):
@@ -309,8 +313,7 @@ class DesignSpace:
             return Plan(q, repeats)
         ids = self.station_labels
         stations = tuple(ids[s] for s in self.station[indices])
-        every = self.feasibility.station_ids
-        trackers = {sid: self.feasibility.trackers[every.index(sid)] for sid in ids}
+        trackers = dict(zip(ids, self.feasibility.trackers))
         return Plan(q, repeats, (), stations, trackers, self.visible[indices].copy())
 
     def plan(self, name, N, poses=None, refine=True, refine_starts=2, refine_limit=None, tolerance=1e-3):
@@ -353,11 +356,13 @@ class DesignSpace:
         remap = np.array([ids.index(sid) if sid in ids else -1 for sid in self.station_labels])
         u = self.unknowns
         unknowns = Unknowns(u.parameter_names, ids if u.station_ids else (), u.point_indices)
+        every = self.feasibility.station_ids
+        feasibility = dataclasses.replace(self.feasibility, station_labels=ids,
+                                          trackers=self.feasibility.trackers[[every.index(s) for s in ids]])
         sub = DesignSpace(self.robot, unknowns, self.q[keep], self.test_poses, self.sigma,
                           pool_size=self.pool_size, spread_size=self.spread_size, seed=self.seed,
-                          feasibility=self.feasibility, station=remap[self.station[keep]],
+                          feasibility=feasibility, station=remap[self.station[keep]],
                           visible=self.visible[keep])
-        sub.station_labels = ids
         sub.messages = list(self.messages)
         return sub
 
@@ -602,44 +607,59 @@ def _design(robot, test_poses, measurements, poses, sigma, candidates, seed, kno
                                criterion=criterion, candidates_source=candidates_source,
                                feasibility=feasibility)
     timings = {"build": time.perf_counter() - t0}
-    space = _choose_placements(space, criterion, int(measurements), poses, progress)
+    space, chosen = _choose_placements(space, criterion, int(measurements), poses, refine, progress)
     return _result(space, int(measurements), poses, criterion, refine, random_plans, seed, t0, timings,
-                   progress=progress)
+                   chosen=chosen, progress=progress)
 
 
-def _choose_placements(space, criterion, N, poses, progress=None):
-    r"""With several tracker placements, which of them to use: the full set, each placement
-    alone and (up to four) every set without one, compared by the exact design's criterion
-    before refinement; each set has six station unknowns per placement, so a placement
-    that costs more unknowns than it brings information is left out (few poses, a poor view).
+def _choose_placements(space, criterion, N, poses, refine=True, progress=None):
+    r"""With several tracker placements, which of them to use (test-pose criterion).
 
-    Returns the :class:`DesignSpace` of the set chosen (``space`` itself for the full set).
+    Each placement used brings six station unknowns, so one that costs more than its view
+    brings (few poses, a poor view) is better left out. The full set, each placement alone
+    and (three or four placements) every set without one are compared by their exact
+    designs; the best of them is then refined, as is the full set, and the better refined
+    plan decides (refinement can change the order).
+
+    Returns
+    -------
+    space : DesignSpace
+        Of the set chosen (``space`` itself for the full set).
+    chosen : (Plan, unrefined rho0, refined) or None
+        Its plan for N measurements, when the choice needed it (None: design as usual).
     """
     from itertools import combinations
 
     labels = space.station_labels
     S = len(labels)
-    if S < 2 or space.station is None or criterion == "D":     # D's values depend on the column scale
-        return space
-    subsets = [tuple(labels)] + [(sid,) for sid in labels]
+    if S < 2 or space.station is None or criterion != "test-pose":
+        return space, None
+    subsets = [(sid,) for sid in labels]
     if 3 <= S <= 4:
         subsets += list(combinations(labels, S - 1))
-    best, best_value = space, np.inf
+    best, best_value = None, np.inf
     for subset in subsets:
         _stage(progress, f"placements {','.join(subset)}")
         try:
-            sub = space if len(subset) == S else space.restricted(subset)
-            if sub is not space and sub.F is not None:
+            sub = space.restricted(subset)
+            if sub.F is not None:
                 check_candidates(space.robot, sub.unknowns, sub.q, sub.F)
             value = sub.exact(criterion, N, poses).value
         except (IdentifiabilityError, UserError):
             continue
-        if value < best_value * (1 - 1e-9):
+        if value < best_value:
             best, best_value = sub, value
-    if best is not space:
-        best.messages.append(f"tracker placements: {','.join(best.station_labels)} used (the design with "
-                             f"{','.join(labels)} was not better: each placement brings six station unknowns)")
-    return best
+    if best is None:
+        return space, None
+    _stage(progress, "placements: refining the full set and the best subset")
+    full_plan = space.plan(criterion, N, poses, refine=refine)
+    sub_plan = best.plan(criterion, N, poses, refine=refine)
+    if best.rho0(sub_plan[0]) < space.rho0(full_plan[0]):
+        best.messages.append(f"tracker placements: {','.join(best.station_labels)} used (rho0 "
+                             f"{best.rho0(sub_plan[0]) * 1000:.4g} um against {space.rho0(full_plan[0]) * 1000:.4g} "
+                             f"um with {','.join(labels)}: each placement brings six station unknowns)")
+        return best, sub_plan
+    return space, full_plan
 
 
 def _result(space, N, poses, criterion, refine, random_plans, seed, t0, timings, chosen=None, progress=None):

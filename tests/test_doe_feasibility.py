@@ -132,7 +132,7 @@ def _assert_clear(robot, q, boxes, radius):
 
 def test_keep_out_box_on_the_unconstrained_optimum_is_avoided():
     planar = load_robot("planar2r")
-    kw = dict(test_poses=[[-45.0, 20.0]], measurements=4, candidates=300, random_plans=5)
+    kw = dict(test_poses=[[-45.0, 20.0]], measurements=4, candidates=200, random_plans=5)
     free = doe.design(planar, **kw)
     # A box around the second link's middle at the first pose of the unconstrained plan.
     o = _skeleton(planar, free.plan.q[:1])[0]
@@ -173,7 +173,7 @@ def test_refinement_keeps_keep_out_and_margins(kr270n):
 @pytest.fixture(scope="module")
 def tracked(kr270n):
     f = Feasibility.build(kr270n, trackers=[TRACKER, [0.0, -3000.0, 1000.0]])
-    space = build_design_space(kr270n, candidates=300, measurements=12, feasibility=f)
+    space = build_design_space(kr270n, candidates=200, measurements=12, feasibility=f)
     plan, _, _ = space.plan("test-pose", 12, refine=False)
     return f, space, plan
 
@@ -290,17 +290,20 @@ def test_design_feasibility_mistakes_are_one_line(argv, match, tmp_path, capsys)
 
 def test_placements_that_do_not_pay_are_left_out(kr270n, tracked):
     # With 6 poses, a second placement's six station unknowns cost more than its view brings:
-    # the set chosen is at least as good as every placement together (exact designs, same
-    # candidates), has station unknowns for its own placements only, and its plan uses them.
+    # the set chosen is at least as good as every placement together (same candidates), has
+    # station unknowns for its own placements only, and its plan uses them from their positions.
     from doe.optimal_design import _choose_placements
 
-    _, space, _ = tracked
-    chosen = _choose_placements(space, "test-pose", 12, 6)
-    full = space.exact("test-pose", 12, 6).value
-    assert chosen.exact("test-pose", 12, 6).value <= full
+    f, space, _ = tracked
+    chosen, (plan, _, _) = _choose_placements(space, "test-pose", 12, 6, refine=False)
+    full, _, _ = space.plan("test-pose", 12, 6, refine=False)
+    assert chosen.rho0(plan) <= space.rho0(full)
     assert chosen.unknowns.station_ids == chosen.station_labels
-    plan, _, _ = chosen.plan("test-pose", 12, 6, refine=False)
     assert set(plan.stations) <= set(chosen.station_labels) and set(plan.trackers) == set(chosen.station_labels)
     for sid in plan.stations:
-        assert np.allclose(plan.trackers[sid], space.feasibility.trackers[int(sid[1:]) - 1])
-    assert np.isfinite(chosen.rho0(plan))
+        assert np.allclose(plan.trackers[sid], f.trackers[int(sid[1:]) - 1])
+    # The points marked are those seen from the station's own tracker.
+    for sid in set(plan.stations):
+        mine = np.array([s == sid for s in plan.stations])
+        here = _visible_here(kr270n, plan.q[mine], f.trackers[int(sid[1:]) - 1], 50.0, 30.0)
+        assert np.array_equal(here, plan.points[mine])
