@@ -15,8 +15,7 @@ Targets (issue 4): relaxation < 3 s at 10^4 and < 20 s at 10^5 with peak memory
 Scale (issues 14, 15): ``python -m doe design --measurements N`` for N = 18,
 120, 2000, 10^5 (<= 20 s, rho0 within 1% of its bound), timed end to end with
 its CPU time; ``--candidates 1000000`` (<= 60 s, <= 2 GB peak, certified
-efficiency >= 0.999) in a child process with ``tracemalloc`` and its peak
-resident size; m = 6 x 3 on kr270 with ``--joint-margin 0`` against a
+efficiency >= 0.999) in a child process with its peak resident size; m = 6 x 3 on kr270 with ``--joint-margin 0`` against a
 differential-evolution + SLSQP baseline run here (SLSQP: the refinement without
 the prior test), both checked by Monte Carlo. The machine is shared: wall
 times under load are longer than CPU times; both are printed.
@@ -117,23 +116,20 @@ def measurements_case(N, env):
 
 
 def streamed_case(K, seed):
-    """``doe design --candidates K`` in this process (a child of main): time, peak memory, certificate."""
+    """``doe design --candidates K`` in this process (a child of main): time, peak resident memory,
+    certificate (no tracemalloc: its bookkeeping inflated the CPU time of this case, 70 s against 42 s)."""
     import resource
-    import tracemalloc
 
     from doe.__main__ import main as doe_main
 
-    tracemalloc.start()
     with tempfile.TemporaryDirectory() as tmp:
         c0, t0 = time.process_time(), time.perf_counter()
         status = doe_main(["design", "--candidates", str(K), "--seed", str(seed), "-o", str(Path(tmp, "plan.csv")),
                            "--report", str(Path(tmp, "design.json"))])
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         doc = json.loads(Path(tmp, "design.json").read_text())
-    _, peak = tracemalloc.get_traced_memory()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0       # kB -> MB (Linux)
-    return {"status": status, "wall_s": wall, "cpu_s": cpu, "tracemalloc_peak_MB": peak / 2 ** 20,
-            "peak_rss_MB": rss, **doc}
+    return {"status": status, "wall_s": wall, "cpu_s": cpu, "peak_rss_MB": rss, **doc}
 
 
 def few_poses_case(trials=300, de_iterations=300, seed=0):
@@ -321,7 +317,7 @@ def main(argv=None):
             return 1
         r = json.loads(done.stdout.strip().splitlines()[-1])
         print(f"python -m doe design --candidates {K}: {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU; peak "
-              f"memory {r['tracemalloc_peak_MB']:.0f} MB traced, {r['peak_rss_MB']:.0f} MB resident; certified "
+              f"resident memory {r['peak_rss_MB']:.0f} MB; certified "
               f"efficiency {r['efficiency']:.6f}; rho0 {r['rho0'] * 1000:.3f} um, bound {r['bound'] * 1000:.3f} um")
     if not args.skip_few_poses:
         print("m = 6 x 3 on kr270, --joint-margin 0 (in this process):")
