@@ -473,7 +473,7 @@ def _solve(F, criterion, method, target_efficiency, working_size, add_per_round,
 
 
 def solve_relaxation_streamed(rows, criterion, *, method="conic", target_efficiency=0.999, held=20000,
-                              add_per_pass=4000, max_passes=6, seed=0, inner_target=0.9998):
+                              add_per_pass=8000, max_passes=6, seed=0, inner_target=0.9998):
     r"""Certified relaxed design over candidates whose rows are computed block by block.
 
     Column generation: the design is solved (:func:`solve_relaxation`: first-order
