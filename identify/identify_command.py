@@ -74,15 +74,20 @@ def _provenance(args):
     return provenance(PROG, getattr(args, "argv", []), inputs)
 
 
+def _kept(measurements, result, options):
+    """The rows the fit kept (gross errors and --exclude rows out): those its residuals describe."""
+    search = result.outlier_search
+    if search is None:
+        return measurements
+    dropped = search.user_rows | (search.outlier_rows if options.outliers == "exclude" else False)
+    return measurements.select(~dropped)
+
+
 def _cross_validation(robot, measurements, result, options, k):
     """``--cv K`` on the rows the fit kept (gross errors and --exclude rows out, no new search)."""
     from .cross_validation import cross_validate
 
-    search = result.outlier_search
-    kept = measurements
-    if search is not None:
-        dropped = search.user_rows | (search.outlier_rows if options.outliers == "exclude" else False)
-        kept = measurements.select(~dropped)
+    kept = _kept(measurements, result, options)
     from model.progress import Progress
 
     with Progress(k, "cross-validation", unit="folds") as progress:
@@ -138,7 +143,7 @@ def run(args):
     if args.plots:
         from .plots import render_plots
 
-        pngs = render_plots(result, measurements)
+        pngs = render_plots(result, _kept(measurements, result, options))
     # Whole or not at all: a failed write (full disk) leaves no plot, no directory, no report.
     files = [(Path(args.plots) / name, data) for name, data in pngs.items()] if pngs else []
     files.append((args.output, text))

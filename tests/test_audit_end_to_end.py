@@ -1,0 +1,34 @@
+"""Regressions found by using the commands together, as a calibration engineer would (audit)."""
+import dataclasses
+import json
+
+import numpy as np
+
+import model
+from identify import measurements_to_csv
+from identify.__main__ import main as identify_main
+from test_identify_support import simulate_measurements
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _data_with_a_gross_error(tmp_path):
+    robot = model.load_robot("kr270")
+    m, _ = simulate_measurements(robot, np.random.default_rng(7), n_configs=18, sigma=0.01)
+    xyz = m.xyz.copy()
+    xyz[10, 0] += 3.0          # one SMR off its nest by 3 mm: far beyond any threshold at 0.01 mm noise
+    path = tmp_path / "meas.csv"
+    path.write_text(measurements_to_csv(dataclasses.replace(m, xyz=xyz)))
+    return path, m.n_rows
+
+
+def test_plots_with_an_excluded_gross_error(tmp_path, capsys):
+    """--plots after outlier exclusion drew the residuals of the kept rows against every row's
+    config (ValueError: x and y must have same first dimension, a traceback with exit 1)."""
+    path, n_rows = _data_with_a_gross_error(tmp_path)
+    plots = tmp_path / "plots"
+    assert identify_main([str(path), "-o", str(tmp_path / "r.json"), "--plots", str(plots)]) == 0
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert [o["excluded"] for o in doc["outliers"]] == [True] and doc["measurements"]["rows"] == n_rows - 1
+    pngs = sorted(plots.iterdir())
+    assert len(pngs) == 2 and all(p.read_bytes()[:8] == PNG for p in pngs)
