@@ -50,12 +50,17 @@ def summary_lines(result):
         f"bound: rho0 {result.bound:.6g} mm for N = {result.measurements} (relaxed test-pose design over "
         f"the candidates, efficiency {result.bound_efficiency:.6f}; refined poses may go below it)",
     ]
+    return lines + plan_lines(result)
+
+
+def plan_lines(result):
+    """The lines that describe the plan written: its N and poses, rho0, the comparison plans, criteria."""
     k = result.plan.repeats
     rep = f"repeats {','.join(str(int(r)) for r in k)}"
     rel = 100.0 * (result.rho0 / result.bound - 1.0)
     refine = (f"refined in joint space from {result.unrefined_rho0:.6g} mm" if result.refined
               else "refinement found no feasible improvement")
-    lines += [
+    lines = [
         f"plan: {result.measurements} measurements on {result.poses} distinct poses ({rep})",
         f"rho0 = {result.rho0:.6g} mm ({rel:+.2f}% against the bound; {refine})",
         f"comparison: random plans {result.random_rho0:.6g} mm (median of 100), "
@@ -178,6 +183,9 @@ def run(args):
                 f"{result.bound:.6g} mm); this plan is the one written")
         print(line)
         printed.append(line)
+        for line in plan_lines(result):          # the written plan's comparisons, as in design.json
+            print(line)
+            printed.append(line)
         doc["target"] = {"rho0": target["target"], "measurements": target["measurements"],
                          "poses": target["poses"], "achieved_rho0": target["rho0"]}
     doc["time_s"] = time.perf_counter() - started               # the whole command's

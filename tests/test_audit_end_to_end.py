@@ -32,3 +32,26 @@ def test_plots_with_an_excluded_gross_error(tmp_path, capsys):
     assert [o["excluded"] for o in doc["outliers"]] == [True] and doc["measurements"]["rows"] == n_rows - 1
     pngs = sorted(plots.iterdir())
     assert len(pngs) == 2 and all(p.read_bytes()[:8] == PNG for p in pngs)
+
+
+def test_target_rho0_prints_the_written_plan_like_design_json(tmp_path, capsys):
+    """With --target-rho0 the terminal showed only the starting N's plan and comparisons (planar2r:
+    N = 2) while plan.csv and design.json hold the reported N's (N = 6): the last plan, rho0 and
+    comparison lines printed must be those of design.json."""
+    from doe.__main__ import main as doe_main
+
+    report = tmp_path / "design.json"
+    assert doe_main(["design", "--robot", "planar2r", "--test-pose=-45,20", "--measurements", "2", "--sigma", "1",
+                     "--candidates", "400", "--target-rho0", "0.5", "-o", str(tmp_path / "plan.csv"),
+                     "--report", str(report)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    doc = json.loads(report.read_text())
+    assert doc["measurements"] == doc["target"]["measurements"] != 2
+
+    def last(prefix):
+        return [line for line in out if line.startswith(prefix)][-1]
+
+    assert last("plan: ").startswith(f"plan: {doc['measurements']} measurements on {doc['poses']} distinct")
+    assert last("rho0 = ").startswith(f"rho0 = {doc['rho0']:.6g} mm")
+    assert last("comparison: ") == (f"comparison: random plans {doc['random_rho0']:.6g} mm (median of 100), "
+                                    f"D-optimal plan {doc['d_optimal_rho0']:.6g} mm")
