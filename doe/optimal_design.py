@@ -642,7 +642,7 @@ def _choose_placements(space, criterion, N, poses, refine=True, progress=None):
         _stage(progress, f"placements {','.join(subset)}")
         try:
             sub = space.restricted(subset)
-            if sub.F is not None:
+            if sub.rows.held:                  # (beyond, the rows are computed block by block)
                 check_candidates(space.robot, sub.unknowns, sub.q, sub.F)
             value = sub.exact(criterion, N, poses).value
         except (IdentifiabilityError, UserError):
