@@ -428,7 +428,7 @@ def _solve(F, criterion, method, target_efficiency, working_size, add_per_round,
                 w[working] = w_ws
             else:
                 w, _ = first_order(working, np.maximum(best_w[working], 1e-6 / working.size),
-                                   20 * shortlist_iterations, 1e-8, fallback=best_w)
+                                   5 * shortlist_iterations, 1e-8, fallback=best_w)
                 solver = "multiplicative"
             M, value, eff, d = certify(w)
             # A conic solution replaces the first-order one unless clearly less efficient.
