@@ -117,3 +117,19 @@ def test_several_test_poses_reach_their_closed_form_optimum():
     assert result.rho0 == pytest.approx(expected, rel=1e-3)
     mean_cos = np.sum(result.plan.repeats * np.cos(np.radians(result.plan.q[:, 1]))) / N
     assert mean_cos == pytest.approx((1 - np.sqrt(1 - a * a)) / a, abs=2e-3)
+
+
+def test_plan_criteria_are_the_closed_forms_of_the_covariance():
+    # planar2r with base and tool known, sigma = 1: M = [[m, S], [S, m]] with S = sum r cos q2
+    # over the m measurements, so M^-1 has det 1 / (m^2 - S^2), trace 2 m / (m^2 - S^2) and
+    # largest eigenvalue 1 / (m - |S|).  SPEC's D, A, E in mm units.  Catches a D or E criterion
+    # reported in the column-scaled coordinates (its log_scale or parameter_scale lost or wrong).
+    result = doe.design("planar2r", test_poses=[[-45.0, 20.0]], measurements=N, sigma=SIGMA,
+                        candidates=500, seed=1)
+    for plan in (result.plan, result.d_optimal_plan):
+        m = float(np.sum(plan.repeats))
+        S = float(np.sum(plan.repeats * np.cos(np.radians(plan.q[:, 1]))))
+        got = result.context.plan_criteria(plan)
+        assert got["D"] == pytest.approx(-np.log(m * m - S * S), rel=1e-9, abs=1e-9)
+        assert got["A"] == pytest.approx(2 * m / (m * m - S * S), rel=1e-9)
+        assert got["E"] == pytest.approx(1 / (m - abs(S)), rel=1e-9)
