@@ -108,6 +108,9 @@ def get_compare_parser():
     p.add_argument("--tracker-noise", default=None, metavar="A,B,C",
                    help="radial std A mm, transverse std B mm + C um per m of distance")
     p.add_argument("--seed", type=int, default=0, help="seed of the fold assignment (default 0)")
+    p.add_argument("--exclude", default="", metavar="CONFIG[:POINT],...",
+                   help="configs (or one point of a config) left out of every model, as identify --exclude "
+                        "(e.g. the gross errors identify excluded)")
     from model.units import add_unit_arguments
 
     add_unit_arguments(p, "MEAS.csv (coordinates; joint values)")

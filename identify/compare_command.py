@@ -54,6 +54,12 @@ def run(args):
     from model.units import units_from_args
 
     measurements = _read(args.measurements, robot, units_from_args(args))
+    exclusions = ()
+    if args.exclude:   # compare fits without outlier search: the user leaves identify's gross errors out
+        from .outliers import parse_exclusions, user_excluded_rows
+
+        exclusions = parse_exclusions(args.exclude)
+        measurements = measurements.select(~user_excluded_rows(measurements, exclusions))
     from model.progress import Progress
 
     with Progress(args.cv, "identify compare", unit="folds") as progress:
@@ -65,7 +71,10 @@ def run(args):
         raise UserError(f"{args.measurements}: no model could be fitted and cross-validated; see the reasons above")
     files = []
     if args.output:
-        files.append((args.output, json.dumps(comparison.as_dict(), indent=2) + "\n"))
+        doc = comparison.as_dict()
+        if exclusions:
+            doc["exclude"] = [c if p is None else f"{c}:{p}" for c, p in exclusions]
+        files.append((args.output, json.dumps(doc, indent=2) + "\n"))
     if args.write_robot:
         files.append((args.write_robot, dump_robot_toml(best.robot.replace(name=f"{robot.name}_{best.name}"
                                                                                 .replace("+", "_")))))

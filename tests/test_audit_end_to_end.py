@@ -3,6 +3,7 @@ import dataclasses
 import json
 
 import numpy as np
+import pytest
 
 import model
 from identify import measurements_to_csv
@@ -12,13 +13,15 @@ from test_identify_support import simulate_measurements
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-def _data_with_a_gross_error(tmp_path):
+def _data_with_a_gross_error(tmp_path, with_id=False):
     robot = model.load_robot("kr270")
     m, _ = simulate_measurements(robot, np.random.default_rng(7), n_configs=18, sigma=0.01)
     xyz = m.xyz.copy()
     xyz[10, 0] += 3.0          # one SMR off its nest by 3 mm: far beyond any threshold at 0.01 mm noise
     path = tmp_path / "meas.csv"
     path.write_text(measurements_to_csv(dataclasses.replace(m, xyz=xyz)))
+    if with_id:
+        return path, f"{m.config_ids[m.config[10]]}:{int(m.point[10])}"
     return path, m.n_rows
 
 
@@ -55,3 +58,21 @@ def test_target_rho0_prints_the_written_plan_like_design_json(tmp_path, capsys):
     assert last("rho0 = ").startswith(f"rho0 = {doc['rho0']:.6g} mm")
     assert last("comparison: ") == (f"comparison: random plans {doc['random_rho0']:.6g} mm (median of 100), "
                                     f"D-optimal plan {doc['d_optimal_rho0']:.6g} mm")
+
+
+def test_compare_exclude_leaves_out_what_identify_excluded(tmp_path, capsys):
+    """compare fits with --outliers off, so a gross error identify would exclude entered every model
+    (here its held-out prediction, ~3 mm, was the CV max). --exclude leaves it out: the geometric
+    model's fit RMS is then exactly identify's distance RMS on the same rows (--outliers off)."""
+    path, point = _data_with_a_gross_error(tmp_path, with_id=True)
+    common = [str(path), "--models", "geometric", "--cv", "3"]
+    assert identify_main(["compare", *common, "-o", str(tmp_path / "with.json")]) == 0
+    assert identify_main(["compare", *common, "--exclude", point, "-o", str(tmp_path / "without.json")]) == 0
+    assert identify_main([str(path), "--outliers", "off", "--exclude", point, "-o", str(tmp_path / "r.json")]) == 0
+    capsys.readouterr()
+    (with_error,) = json.loads((tmp_path / "with.json").read_text())["models"]
+    doc = json.loads((tmp_path / "without.json").read_text())
+    (without,) = doc["models"]
+    fit = json.loads((tmp_path / "r.json").read_text())["residuals"]["after"]["distance"]["rms"]
+    assert with_error["cv_max"] > 1.0 and without["cv_max"] < 0.2     # 0.01 mm noise: 0.2 mm is 20 sigma
+    assert without["fit_rms"] == pytest.approx(fit, rel=1e-6) and doc["exclude"] == [point]
