@@ -50,7 +50,10 @@ def summary_lines(result):
         f"bound: rho0 {result.bound:.6g} mm for N = {result.measurements} (relaxed test-pose design over "
         f"the candidates, efficiency {result.bound_efficiency:.6f}; refined poses may go below it)",
     ]
-    return lines + plan_lines(result)
+    lines += plan_lines(result)
+    for m in result.messages:
+        lines.append(f"note: {m}")
+    return lines
 
 
 def plan_lines(result):
@@ -69,8 +72,6 @@ def plan_lines(result):
         "E = largest eigenvalue {E:.6g}; condition number of the column-scaled M {condition:.4g}"
         .format(**result.plan_criteria),
     ]
-    for m in result.messages:
-        lines.append(f"note: {m}")
     return lines
 
 
