@@ -24,7 +24,7 @@ from model.unknowns import Unknowns
 from .blas import single_threaded_blas
 from .candidates import feasible, generate_candidates
 from .criteria import CRITERIA, condition_number, information, make_criterion
-from .information import measurement_rows, plan_rho0, test_pose_rows
+from .information import plan_rho0, test_pose_rows
 from .plan import Plan
 from .refinement import refine_poses
 from .candidate_rows import CandidateRows, rows_in_blocks

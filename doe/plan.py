@@ -86,16 +86,12 @@ def read_plan(path, robot, units=None):
 
     ``units`` (:class:`model.units.InputUnits`) converts the joint values to deg / mm and checks
     them for radians (default: deg, check on)."""
+    from model.csv_rows import csv_rows, read_data_text
+
     path = Path(path)
-    if not path.is_file():
-        raise DataFileError(path, "no such plan file")
+    text = read_data_text(path, "plan file")
     n = robot.n_joints
     expected = ["pose"] + [f"q{k}" for k in range(1, n + 1)] + ["repeats"]
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as e:
-        raise DataFileError(path, f"cannot be read ({e})") from e
-    from model.csv_rows import csv_rows
 
     rows = csv_rows(text, path)
     if not rows:

@@ -363,7 +363,6 @@ def exact_design(F_pool, pool, weights_pool, criterion, N, *, poses=None, max_mo
             groups = [k + 1] * extra + [k] * (min(N, greedy_steps) - extra)
             improve(greedy_design(A, criterion, groups, rows=F_pool, distinct=False))
     else:
-        starts = []
         pattern = repeat_pattern(N, poses)
         order = np.argsort(-w, kind="stable")
         heaviest = order[:poses][w[order[:poses]] > 0]

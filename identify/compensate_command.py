@@ -14,7 +14,6 @@ appended), followed by ``error`` (predicted RMS TCP error left, mm), ``dq_max``
 
 import csv
 import io
-import json
 import math
 import sys
 from dataclasses import dataclass
@@ -38,13 +37,10 @@ def read_result(path):
     """The :class:`~identify.compensate.CalibratedModel` of a result.json (or truth.json)."""
     from .compensate import model_from_result
 
+    from .report import read_result_document
+
     path = Path(path)
-    if not path.is_file():
-        raise DataFileError(path, "no such result file; run python -m identify first")
-    try:
-        document = json.loads(path.read_text(encoding="utf-8-sig"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise DataFileError(path, f"not a readable JSON result ({e})") from None
+    document = read_result_document(path)
     model = model_from_result(document, str(path))
     from .plausibility import result_refusal
 
@@ -134,14 +130,10 @@ def read_program(path, robot, orientation=None, units=None):
     """
     from model.orientation import ORIENTATION_COLUMNS, convention_from_header, orientation_problems
 
+    from model.csv_rows import csv_rows, read_data_text
+
     path = Path(path)
-    if not path.is_file():
-        raise DataFileError(path, "no such targets file")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as e:
-        raise DataFileError(path, f"cannot be read ({e})") from None
-    from model.csv_rows import csv_rows
+    text = read_data_text(path, "targets file")
 
     table = csv_rows(text, path)
     if not table:

@@ -1,25 +1,15 @@
 """``python -m identify export result.json --format toml|urdf [--urdf SOURCE.urdf]
 [--tracker-to-base FILE] -o FILE`` (SPEC, Robot import and export)."""
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from model.errors import DataFileError, SolverError, UserError
+from model.errors import SolverError, UserError
+
+from .report import read_result_document
 
 __all__ = ["run", "read_result_document"]
-
-
-def read_result_document(path):
-    """The parsed result.json (or truth.json)."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataFileError(path, "no such result file; run python -m identify first")
-    try:
-        return json.loads(path.read_text(encoding="utf-8-sig"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise DataFileError(path, f"not a readable JSON result ({e})") from None
 
 
 def _fmt(values):
@@ -31,7 +21,7 @@ def _absorbed(model, document, tracker_file):
     robot = model.nominal
     joints = robot.joint_elements
     lines = []
-    first = "" if joints[0].param else f" and joint 1's offset (dq1 is no parameter of the model)"
+    first = "" if joints[0].param else " and joint 1's offset (dq1 is no parameter of the model)"
     stations = document.get("stations", [])
     for s in stations:
         lines.append(f"base: not in the URDF; station {s['id']} absorbs the base pose{first}: base_to_tracker "

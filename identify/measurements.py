@@ -148,13 +148,10 @@ def read_measurements(path, robot, *, joint_tolerance=1e-9, units=None, check_le
     MeasurementWarning
         Joints outside their limits.
     """
+    from model.csv_rows import read_data_text
+
     path = Path(path)
-    if not path.is_file():
-        raise DataFileError(path, "no such measurement file")
-    try:
-        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet export may start with a BOM
-    except (OSError, UnicodeDecodeError) as e:
-        raise DataFileError(path, f"cannot be read ({e})") from e
+    text = read_data_text(path, "measurement file")
     return parse_measurements(text, robot, source=str(path), joint_tolerance=joint_tolerance, units=units,
                               check_length_unit=check_length_unit)
 

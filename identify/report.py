@@ -17,7 +17,21 @@ from model.kinematics import DEG
 from model.robot_file import robot_to_dict
 from model.rotations import vector_from_rotation
 
-__all__ = ["result_document", "format_tables", "format_outliers"]
+__all__ = ["result_document", "read_result_document", "format_tables", "format_outliers"]
+
+
+def read_result_document(path):
+    """The parsed result.json (or truth.json) at ``path``, for compensation and export."""
+    import json
+
+    from model.csv_rows import read_data_text
+    from model.errors import DataFileError
+
+    text = read_data_text(path, "result file; run python -m identify first")
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise DataFileError(path, f"not a readable JSON result ({e})") from None
 
 
 def _floats(a):

@@ -6,10 +6,26 @@ limit (a 60 MB line without a newline, a binary file) is a
 """
 
 import csv
+from pathlib import Path
 
 from .errors import DataFileError
 
-__all__ = ["csv_rows", "csv_cells"]
+__all__ = ["read_data_text", "csv_rows", "csv_cells"]
+
+
+def read_data_text(path, what):
+    """The text of the data file ``path`` (a leading BOM, as spreadsheets write, dropped).
+
+    A missing file is a :class:`~model.errors.DataFileError` "no such ``what``" (e.g. "plan
+    file"); an unreadable or non-UTF-8 one says so.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataFileError(path, f"no such {what}")
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as e:
+        raise DataFileError(path, f"cannot be read ({e})") from None
 
 
 def csv_cells(text, source, line):

@@ -31,13 +31,9 @@ def read_joint_table(path, robot, what, row_name):
     """Read a joint table for ``robot``; ``what`` names the file's role ("candidates"), ``row_name``
     one of its rows ("candidate pose")."""
     path = Path(path)
-    if not path.is_file():
-        raise DataFileError(path, f"no such {what} file")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as e:
-        raise DataFileError(path, f"cannot be read ({e})") from None
-    from .csv_rows import csv_rows
+    from .csv_rows import csv_rows, read_data_text
+
+    text = read_data_text(path, f"{what} file")
 
     rows = csv_rows(text, path)
     n = robot.n_joints

@@ -11,7 +11,6 @@ from typing import ClassVar
 
 import numpy as np
 
-from .chain import ChainElement
 from .errors import UnknownParameterError, UserError
 from .kinematics import DEG, chain_frames
 
