@@ -527,12 +527,18 @@ def compensate_poses(model, goal_R, goal_p, q_nominal, options=None, *, status=N
     position_only, keep_going = o.position_only, o.keep_going
     rank = generic_rank(nominal, position_only)
 
+    marked = []   # rows this call refuses; without keep_going the first in program order is the error
+
     def mark(rows, messages):
         for k, message in zip(rows, messages):
             if status[k] == OK:
                 status[k] = message
-                if not keep_going:
-                    raise TargetError(int(k), message)
+                marked.append(int(k))
+
+    def refuse_first():
+        if marked and not keep_going:
+            k = min(marked)
+            raise TargetError(k, status[k])
 
     if o.check_limits:
         outside = np.flatnonzero(~nominal.within_limits(q))
@@ -573,6 +579,7 @@ def compensate_poses(model, goal_R, goal_p, q_nominal, options=None, *, status=N
     if o.check_singular:
         _check_singular(identified, qc, tool.origin, position_only, rank, o.singular_tolerance,
                         o.orientation_length, "corrected joints", mark)
+    refuse_first()
     return CompensationResult(qc, q, err_p, np.degrees(err_r), iterations, status)
 
 

@@ -76,3 +76,23 @@ def test_compare_exclude_leaves_out_what_identify_excluded(tmp_path, capsys):
     fit = json.loads((tmp_path / "r.json").read_text())["residuals"]["after"]["distance"]["rms"]
     assert with_error["cv_max"] > 1.0 and without["cv_max"] < 0.2     # 0.01 mm noise: 0.2 mm is 20 sigma
     assert without["fit_rms"] == pytest.approx(fit, rel=1e-6) and doc["exclude"] == [point]
+
+
+
+def test_compensate_names_the_first_row_that_cannot_be_corrected():
+    """Without keep_going the error named row 3 (q5 = 130 deg, out of limits) of a program whose
+    row 2 (q5 = 0.05 deg, the wrist singularity) was already refused: the checks ran by kind, not
+    by row, so fixing the named row only revealed an earlier one on the next run."""
+    from identify.compensate import CalibratedModel, TargetError, compensate
+
+    robot = model.load_robot("kr270")
+    calibrated = CalibratedModel(robot, robot.deviation_vector({"dq2": 0.05}), robot.tool_points.copy())
+    q = np.array([[76.7, -56.9, 89.3, 45.1, 76.0, 57.2], [10, -60, 90, 30, 0.05, 20], [10, -60, 90, 30, 130, 20]])
+    try:
+        compensate(calibrated, q)
+    except TargetError as e:
+        assert "target 2: " in str(e) and "singularity" in str(e), str(e)
+    else:
+        raise AssertionError("rows 2 and 3 cannot be corrected")
+    kept = compensate(calibrated, q, keep_going=True)
+    assert kept.status[0] == "ok" and "singularity" in kept.status[1] and "joint limits" in kept.status[2]
