@@ -112,8 +112,10 @@ def build_folds(measurements, k, *, seed=0, groups=None):
     if k < 2:
         raise CrossValidationError(f"--cv {k}: need at least 2 folds")
     if k > poses.size:
-        raise CrossValidationError(f"--cv {k}: {m.source} has only {poses.size} distinct poses (repeats within "
-                                   f"{REPEAT_TOLERANCE_DEG} deg count once); use --cv {poses.size} or fewer")
+        how = ("configs sharing a pose column value count once" if m.pose_ids is not None
+               else f"repeats within {REPEAT_TOLERANCE_DEG} deg count once")
+        raise CrossValidationError(f"--cv {k}: {m.source} has only {poses.size} distinct poses ({how}); "
+                                   f"use --cv {poses.size} or fewer")
     # station of a pose: the one with most of its rows
     row_pose = groups[m.config]
     votes = np.zeros((groups.max() + 1, len(m.station_ids)), dtype=int)

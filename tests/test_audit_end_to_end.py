@@ -96,3 +96,18 @@ def test_compensate_names_the_first_row_that_cannot_be_corrected():
         raise AssertionError("rows 2 and 3 cannot be corrected")
     kept = compensate(calibrated, q, keep_going=True)
     assert kept.status[0] == "ok" and "singularity" in kept.status[1] and "joint limits" in kept.status[2]
+
+
+def test_too_many_folds_with_a_pose_column_says_how_poses_were_counted(tmp_path, capsys):
+    """With a `pose` column the poses are its values (18 configs, 9 poses here), yet the error said
+    'repeats within 0.01 deg count once', which does not explain why 18 configs are 9 poses."""
+    robot = model.load_robot("kr270")
+    m, _ = simulate_measurements(robot, np.random.default_rng(3), n_configs=18, sigma=0.01)
+    header, *rows = measurements_to_csv(m).splitlines()
+    rows = [r for r in rows if not r.startswith("#")]
+    path = tmp_path / "meas.csv"
+    path.write_text("\n".join([header + ",pose"] + [f"{r},P{(int(r.split(',')[0].lstrip('c')) + 1) // 2}"
+                                                     for r in rows]) + "\n")
+    assert identify_main([str(path), "-o", str(tmp_path / "r.json"), "--cv", "10"]) == 2
+    err = capsys.readouterr().err
+    assert "only 9 distinct poses (configs sharing a pose column value count once); use --cv 9" in err, err
