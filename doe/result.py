@@ -114,6 +114,8 @@ def design_document(result):
         "random_rho0": _number(result.random_rho0),
         "d_optimal_rho0": _number(result.d_optimal_rho0),
         **_feasibility_entry(result),
+        # The printed "note:" lines (placements left out, candidates dropped, solver notes), when any.
+        **({"notes": [str(m) for m in result.messages]} if result.messages else {}),
     }
 
 

@@ -111,3 +111,19 @@ def test_too_many_folds_with_a_pose_column_says_how_poses_were_counted(tmp_path,
     assert identify_main([str(path), "-o", str(tmp_path / "r.json"), "--cv", "10"]) == 2
     err = capsys.readouterr().err
     assert "only 9 distinct poses (configs sharing a pose column value count once); use --cv 9" in err, err
+
+
+def test_design_json_records_the_printed_notes(tmp_path, capsys):
+    """Notes (a tracker placement left out, candidates dropped as infeasible) were only printed:
+    design.json, which the HTML and later readers use, did not say that a --tracker given was not
+    used, nor which candidates were left out."""
+    from doe.__main__ import main as doe_main
+
+    cands = tmp_path / "c.csv"
+    cands.write_text("q1,q2\n-45,20\n10,30\n-100,80\n50,-60\n120,100\n-150,-100\n30,170\n179.5,10\n")
+    report = tmp_path / "design.json"
+    assert doe_main(["design", "--robot", "planar2r", "--test-pose=-45,20", "--measurements", "4", "--sigma", "1",
+                     "--candidates-file", str(cands), "-o", str(tmp_path / "p.csv"), "--report", str(report)]) == 0
+    printed = [line[len("note: "):] for line in capsys.readouterr().out.splitlines() if line.startswith("note: ")]
+    notes = json.loads(report.read_text())["notes"]
+    assert notes == printed and any("candidate 8: q1 = 179.5" in n for n in notes), notes
