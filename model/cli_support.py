@@ -60,8 +60,11 @@ def run_command(function, args, prog):
         if e.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EFBIG, errno.EROFS, errno.EBADF):
             raise
         _silence_stdout()
-        print(f"{prog}: error: cannot write the standard output ({e.strerror or e}); "
-              "give an output file with -o or free some space", file=sys.stderr)
+        # Suggest -o only to a command that has one and was not given it (else stdout held no output file).
+        hint = ("give an output file with -o or free some space"
+                if hasattr(args, "output") and args.output is None
+                else "free some space or send the standard output elsewhere")
+        print(f"{prog}: error: cannot write the standard output ({e.strerror or e}); {hint}", file=sys.stderr)
         return 2
     return 0 if status is None else int(status)
 

@@ -127,3 +127,25 @@ def test_design_json_records_the_printed_notes(tmp_path, capsys):
     printed = [line[len("note: "):] for line in capsys.readouterr().out.splitlines() if line.startswith("note: ")]
     notes = json.loads(report.read_text())["notes"]
     assert notes == printed and any("candidate 8: q1 = 179.5" in n for n in notes), notes
+
+
+def test_full_stdout_suggests_minus_o_only_where_it_helps(capsys, monkeypatch):
+    """`> /dev/full` said "give an output file with -o" also to commands that have no -o (model
+    show) or were given one (identify -o r.json), where stdout held only the summary."""
+    import errno
+    import io
+    import sys
+
+    from model.__main__ import main as model_main
+
+    class FullStdout(io.RawIOBase):
+        def writable(self):
+            return True
+
+        def write(self, b):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(sys, "stdout", io.TextIOWrapper(io.BufferedWriter(FullStdout(), 64)))
+    assert model_main(["show", "kr270"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "standard output" in err and "-o" not in err, err
