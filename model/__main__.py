@@ -70,7 +70,7 @@ def main(argv=None):
 
     args = get_argument_parser().parse_args(argv)
     handler = {"show": _show, "reduce": _reduce, "import": _import}[args.command]
-    return run_command(handler, args, "python -m model")
+    return run_command(handler, args, f"python -m model {args.command}")   # as doe design, identify compare
 
 
 if __name__ == "__main__":

@@ -149,3 +149,13 @@ def test_full_stdout_suggests_minus_o_only_where_it_helps(capsys, monkeypatch):
     assert model_main(["show", "kr270"]) == 2
     err = capsys.readouterr().err
     assert len(err.splitlines()) == 1 and "standard output" in err and "-o" not in err, err
+
+
+def test_model_errors_name_the_subcommand(tmp_path, capsys):
+    """`python -m model import` errors began "python -m model: error:", unlike every other
+    subcommand ("python -m doe design: error:", "python -m identify compare: error:")."""
+    from model.__main__ import main as model_main
+
+    assert model_main(["import", str(tmp_path / "nope.urdf"), "--tool", str(tmp_path / "t.toml")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("python -m model import: error: ") and len(err.splitlines()) == 1, err
