@@ -36,6 +36,20 @@ def _absorbed(model, document, tracker_file):
     return lines
 
 
+def _nongeometric_terms(robot_document):
+    """The non-geometric terms a result's robot has, in words (``robot.nongeometric``)."""
+    table = robot_document.get("nongeometric")
+    if not isinstance(table, dict):
+        return "robot.nongeometric"
+    terms = []
+    if table.get("gravity"):
+        terms.append("gravity compliance of joint(s) " + ", ".join(str(j) for j in table["gravity"]))
+    if table.get("harmonics"):
+        terms.append("harmonics of joint(s) " + ", ".join(str(h.get("joint", "?")) for h in table["harmonics"]
+                                                          if isinstance(h, dict)))
+    return "; ".join(terms) or "robot.nongeometric"
+
+
 def run(args):
     from model.cli_support import check_outputs, write_files_atomic
 
@@ -44,11 +58,14 @@ def run(args):
 
     check_outputs([("-o", args.output), ("--tracker-to-base", args.tracker_to_base)],
                   [("result file", args.result), ("source URDF", args.urdf)])
+    if args.format == "toml" and args.urdf is not None:
+        raise UserError(f"--urdf {args.urdf}: only --format urdf edits a URDF; --format toml writes the robot "
+                        "file from result.json alone")
     document = read_result_document(args.result)
     robot_document = document.get("robot") if isinstance(document, dict) else None
     if args.format == "urdf" and isinstance(robot_document, dict) and "nongeometric" in robot_document:
-        raise UserError(f"{args.result}: the model has non-geometric terms (robot.nongeometric: gravity "
-                        f"compliance, joint harmonics), which have no URDF form; export --format toml keeps them")
+        raise UserError(f"{args.result}: the model has non-geometric terms ({_nongeometric_terms(robot_document)}), "
+                        "which have no URDF form; export --format toml keeps them")
     model = model_from_result(document, str(args.result))
     from .plausibility import result_refusal
 

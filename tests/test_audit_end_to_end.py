@@ -159,3 +159,26 @@ def test_model_errors_name_the_subcommand(tmp_path, capsys):
     assert model_main(["import", str(tmp_path / "nope.urdf"), "--tool", str(tmp_path / "t.toml")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("python -m model import: error: ") and len(err.splitlines()) == 1, err
+
+
+def test_export_names_the_nongeometric_terms_and_refuses_urdf_with_toml(tmp_path, capsys):
+    """URDF export of a gravity-only model said "gravity compliance, joint harmonics" whatever the model
+    had; `--format toml --urdf X` ignored X silently (the engineer may think the TOML was built from it)."""
+    from doe.plan import Plan
+    from doe.simulate import simulate, truth_document
+
+    robot = model.load_robot("kr270")
+    plan = Plan(np.array([[76.7, -56.9, 89.3, 45.1, 76.0, 57.2], [0.0, -90.0, 90.0, 0.0, 45.0, 0.0]]),
+                np.array([1, 1]))
+    _, truth = simulate(robot, plan, rng=np.random.default_rng(0))
+    document = json.loads(json.dumps(truth_document(truth)))
+    document["robot"]["nongeometric"] = {"gravity": [2, 3]}
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps(document))
+    assert identify_main(["export", str(path), "--format", "urdf", "-o", str(tmp_path / "x.urdf")]) == 2
+    err = capsys.readouterr().err
+    assert "(gravity compliance of joint(s) 2, 3)" in err and "harmonics" not in err, err
+    assert identify_main(["export", str(path), "--format", "toml", "--urdf", str(tmp_path / "s.urdf"),
+                          "-o", str(tmp_path / "x.toml")]) == 2
+    assert "only --format urdf edits a URDF" in capsys.readouterr().err
+    assert not (tmp_path / "x.toml").exists() and not (tmp_path / "x.urdf").exists()
