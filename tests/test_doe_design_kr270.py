@@ -116,6 +116,8 @@ def test_better_than_random_and_d_optimal(default_design, kr270):
 
 def test_design_document_has_specs_fields(default_design):
     doc = doe.design_document(default_design)
+    # `notes` (the printed note: lines) is there only when the design has any; it carries no numbers.
+    assert doc.pop("notes", list(default_design.messages)) == list(default_design.messages)
     assert set(doc) == {"schema_version", "rho0", "bound", "efficiency", "measurements", "poses",
                         "sigma", "criterion", "candidates", "time_s", "random_rho0", "d_optimal_rho0",
                         "feasibility"}
