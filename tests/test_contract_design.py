@@ -120,8 +120,10 @@ def kr270_design(tmp_path_factory):
 
 
 def check_design_json(doc):
-    # SPEC's keys, and of the v2 additions only the feasibility record (reports only gain keys).
-    assert set(doc) == DESIGN_FIELDS | {"feasibility"}
+    # SPEC's keys, and of the v2 additions only the feasibility record and, when the design printed
+    # any note: lines, those notes (reports only gain keys).
+    assert set(doc) - {"notes"} == DESIGN_FIELDS | {"feasibility"}
+    assert all(isinstance(n, str) and n for n in doc.get("notes", [])), doc.get("notes")
     assert doc["feasibility"]["joint_margin"] == 2.0
     assert doc["schema_version"] == 1
     for key in ("rho0", "bound", "efficiency", "sigma", "time_s", "random_rho0", "d_optimal_rho0"):
