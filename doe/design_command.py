@@ -61,8 +61,13 @@ def plan_lines(result):
     k = result.plan.repeats
     rep = f"repeats {','.join(str(int(r)) for r in k)}"
     rel = 100.0 * (result.rho0 / result.bound - 1.0)
-    refine = (f"refined in joint space from {result.unrefined_rho0:.6g} mm" if result.refined
-              else "refinement found no feasible improvement")
+    if not result.refined:
+        refine = "refinement found no feasible improvement"
+    elif result.rho0 <= result.unrefined_rho0 or result.criterion == "test-pose":
+        refine = f"refined in joint space from {result.unrefined_rho0:.6g} mm"
+    else:   # refinement improved the design's own criterion (D, A, E), not rho0
+        refine = (f"refined in joint space for the {result.criterion} criterion; rho0 was "
+                  f"{result.unrefined_rho0:.6g} mm before")
     lines = [
         f"plan: {result.measurements} measurements on {result.poses} distinct poses ({rep})",
         f"rho0 = {result.rho0:.6g} mm ({rel:+.2f}% against the bound; {refine})",

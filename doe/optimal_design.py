@@ -253,7 +253,11 @@ class DesignSpace:
                                    sub.time_s, sub.timings, held=main.held)
             else:
                 rd = solve_relaxation_streamed(self.rows, self.criterion(name), method=method, seed=self.seed)
-            self.messages += [f"{name} relaxation: {m}" for m in rd.messages]
+            # A first-order relaxation only seeds a comparison plan's exchange: its certificate
+            # does not qualify any figure reported (the comparison's rho0 is its exact plan's).
+            label = f"{name} relaxation" if method != "first-order" else \
+                f"{name} relaxation (seed of the {name}-optimal comparison plan only)"
+            self.messages += [f"{label}: {m}" for m in dict.fromkeys(rd.messages)]   # once each
             self._relaxed[name] = rd
         return self._relaxed[name]
 

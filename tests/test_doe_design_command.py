@@ -187,3 +187,19 @@ def test_failed_report_write_leaves_the_previous_plan_as_it_was(tmp_path, capsys
                        "-o", str(plan), "--report", str(report)])
     assert status == 2 and "disk full" in capsys.readouterr().err
     assert plan.read_text() == "an older plan\n" and not report.exists()
+
+
+def test_refinement_line_does_not_read_as_an_improvement_of_rho0_when_it_worsened(capsys):
+    # Audit: with --criterion E the refinement improves E and may raise rho0; the line said
+    # "refined in joint space from 0.0427 mm" beside rho0 = 0.0701 mm.  Notes are said once.
+    from types import SimpleNamespace
+
+    from doe.design_command import plan_lines
+
+    base = dict(plan=SimpleNamespace(repeats=np.array([3, 3])), measurements=6, poses=2, bound=0.01,
+                random_rho0=0.1, d_optimal_rho0=0.05, refined=True,
+                plan_criteria={"D": 0.0, "A": 1.0, "E": 1.0, "condition": 10.0})
+    worse = plan_lines(SimpleNamespace(**base, rho0=0.07, unrefined_rho0=0.04, criterion="E"))[1]
+    assert "refined in joint space for the E criterion; rho0 was 0.04 mm before" in worse
+    better = plan_lines(SimpleNamespace(**base, rho0=0.03, unrefined_rho0=0.04, criterion="test-pose"))[1]
+    assert "refined in joint space from 0.04 mm" in better
