@@ -19,14 +19,7 @@ from identify import identify
 from identify.cross_validation import cross_validate, predict
 from model import load_robot
 
-
-def feasible_configurations(robot, n, rng):
-    lim = robot.joint_limits
-    out = []
-    while len(out) < n:
-        q = rng.uniform(lim[:, 0], lim[:, 1], size=(2 * n, robot.n_joints))
-        out.extend(q[robot.within_workcell(q)][: n - len(out)])
-    return np.array(out)
+from identification import feasible_configurations  # the sibling benchmark script (same draws)
 
 
 def one_seed(robot, seed, n_poses, k, sigma, n_new=300):

@@ -254,6 +254,17 @@ def feasibility_cases(candidates=10000, seed=0):
     return lines
 
 
+def _child_case(flag, K, seed, env):
+    """This script's ``flag K`` case in a fresh process (its own peak memory): the JSON it prints
+    last, or None (its stderr printed) when it failed."""
+    done = subprocess.run([sys.executable, __file__, flag, str(K), "--seed", str(seed)],
+                          env=env, capture_output=True, text=True)
+    if done.returncode != 0:
+        print(done.stderr)
+        return None
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--candidates", type=int, nargs="+", default=[10000, 100000])
@@ -286,12 +297,9 @@ def main(argv=None):
     print(f"design benchmark (KR-270, test-pose criterion), BLAS threads: "
           f"{args.blas_threads or 'default'}, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     for K in args.candidates:
-        done = subprocess.run([sys.executable, __file__, "--case", str(K), "--seed", str(args.seed)],
-                              env=env, capture_output=True, text=True)
-        if done.returncode != 0:
-            print(done.stderr)
+        r = _child_case("--case", K, args.seed, env)
+        if r is None:
             return 1
-        r = json.loads(done.stdout.strip().splitlines()[-1])
         print(f"K = {K:>7}: relaxation {r['relaxation_s']:.2f} s (first-order {r['first_order_s']:.2f}, "
               f"conic {r['conic_s']:.2f} in {r['rounds']} round(s), certificate {r['certificate_s']:.2f}); "
               f"efficiency {r['efficiency']:.6f} ({r['status']}, {r['solver']}), support {r['support']}, "
@@ -310,12 +318,9 @@ def main(argv=None):
               f"(time_s {r['time_s']:.2f}); rho0 {r['rho0'] * 1000:.4f} um, bound {r['bound'] * 1000:.4f} um, "
               f"rho0/bound {r['rho0'] / r['bound']:.4f}; {r['poses']} poses")
     for K in args.streamed:
-        done = subprocess.run([sys.executable, __file__, "--streamed-case", str(K), "--seed", str(args.seed)],
-                              env=env, capture_output=True, text=True)
-        if done.returncode != 0:
-            print(done.stderr)
+        r = _child_case("--streamed-case", K, args.seed, env)
+        if r is None:
             return 1
-        r = json.loads(done.stdout.strip().splitlines()[-1])
         print(f"python -m doe design --candidates {K}: {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU; peak "
               f"resident memory {r['peak_rss_MB']:.0f} MB; certified "
               f"efficiency {r['efficiency']:.6f}; rho0 {r['rho0'] * 1000:.3f} um, bound {r['bound'] * 1000:.3f} um")

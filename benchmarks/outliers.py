@@ -23,14 +23,7 @@ from identify import identify
 from model import load_robot
 from model.errors import OutlierError
 
-
-def feasible_configurations(robot, n, rng):
-    lim = robot.joint_limits
-    out = []
-    while len(out) < n:
-        q = rng.uniform(lim[:, 0], lim[:, 1], size=(2 * n, robot.n_joints))
-        out.extend(q[robot.within_workcell(q)][: n - len(out)])
-    return np.array(out)
+from identification import feasible_configurations  # the sibling benchmark script (same draws)
 
 
 def random_directions(rng, n):
