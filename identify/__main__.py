@@ -8,6 +8,14 @@ from model.cli_support import OneLineArgumentParser
 __all__ = ["get_argument_parser", "get_compensate_parser", "get_export_parser", "main"]
 
 
+def add_model_arguments(p):
+    """--known, --fix and --tracker-noise: what is fitted and how it is weighted (identify, compare)."""
+    p.add_argument("--known", default=None, metavar="G", help="none, base, tool or base,tool (default: robot file)")
+    p.add_argument("--fix", default="", metavar="NAMES", help="comma-separated parameters held at nominal")
+    p.add_argument("--tracker-noise", default=None, metavar="A,B,C",
+                   help="radial std A mm, transverse std B mm + C um per m of distance")
+
+
 def get_argument_parser():
     p = OneLineArgumentParser(prog="python -m identify",
                                 description="Identify robot geometry, stations and tool points from measurements. "
@@ -16,16 +24,13 @@ def get_argument_parser():
     p.add_argument("measurements", metavar="MEAS.csv")
     p.add_argument("--robot", default="kr270", help="built-in name or robot TOML file (default kr270)")
     p.add_argument("-o", "--output", default="result.json", metavar="result.json", help="report to write (default result.json)")
-    p.add_argument("--known", default=None, metavar="G", help="none, base, tool or base,tool (default: robot file)")
-    p.add_argument("--fix", default="", metavar="NAMES", help="comma-separated parameters held at nominal")
+    add_model_arguments(p)
     p.add_argument("--bounds", default=None, metavar="FILE", help="TOML name = [lo, hi] on deviations")
     p.add_argument("--method", default="joint", choices=["joint", "two-step"],
                    help="joint (default): all unknowns together; two-step: the paper's step 1 (stations, tool "
                         "points) then step 2 (robot parameters, variable projection), repeated: the same "
                         "optimum, for comparison with the paper")
     p.add_argument("--qp-solver", default="clarabel", metavar="NAME", help="qpsolvers backend (default clarabel)")
-    p.add_argument("--tracker-noise", default=None, metavar="A,B,C",
-                   help="radial std A mm, transverse std B mm + C um per m of distance")
     p.add_argument("--sampling", type=int, default=0, metavar="N", help="sampling-based intervals from N samples")
     p.add_argument("--validate", default=None, metavar="MEAS.csv", help="held-out measurements to check")
     p.add_argument("--plots", default=None, metavar="DIR", help="write residual plots (PNG) here")
@@ -103,10 +108,7 @@ def get_compare_parser():
     p.add_argument("-o", "--output", default="compare.json", metavar="compare.json",
                    help="report to write (default compare.json)")
     p.add_argument("--write-robot", default=None, metavar="FILE", help="write the chosen model's robot file")
-    p.add_argument("--known", default=None, metavar="G", help="none, base, tool or base,tool (default: robot file)")
-    p.add_argument("--fix", default="", metavar="NAMES", help="comma-separated parameters held at nominal")
-    p.add_argument("--tracker-noise", default=None, metavar="A,B,C",
-                   help="radial std A mm, transverse std B mm + C um per m of distance")
+    add_model_arguments(p)
     p.add_argument("--seed", type=int, default=0, help="seed of the fold assignment (default 0)")
     p.add_argument("--exclude", default="", metavar="CONFIG[:POINT],...",
                    help="configs (or one point of a config) left out of every model, as identify --exclude "
