@@ -104,8 +104,7 @@ def test_refined_plan_keeps_its_prediction_at_the_prior_and_in_monte_carlo():
     # may differ from the prediction by 2 % plus sampling: 3.29 standard errors of the RMS,
     # estimated from the trials (about 4 % at 150 trials), false failure 1e-3.  Catches a
     # condition-1e9 plan like the one above (Monte Carlo 12x its prediction).
-    e2 = np.mean(mc.errors ** 2, axis=1)
-    e2 = e2[np.isfinite(e2)]
-    se = e2.std(ddof=1) / np.sqrt(e2.size) / (2 * np.sqrt(e2.mean()))
+    from thresholds import rms_standard_error
+    se = rms_standard_error(mc.errors)
     assert abs(mc.mc_rho0 - r.rho0) < 3.29 * se + (1 / np.sqrt(ROBUST_EFFICIENCY) - 1) * r.rho0, \
         (r.rho0, mc.mc_rho0, se)

@@ -14,6 +14,7 @@ from doe.evaluate import ProgressBar, evaluate, rms_confidence_interval
 from doe.plan import Plan, plan_to_csv
 from doe.simulate import simulate
 from identify.compensate import CalibratedModel, compensate
+from thresholds import rms_standard_error
 
 # A 6-pose KR-270 plan (random, within limits and work cell; rho0 = 0.042 mm), 3 repeats each.
 KR_PLAN = Plan(np.array([[38, -144, 110, 79, -35, -9], [-70, -3, 4, -160, 64, -69],
@@ -53,13 +54,6 @@ def test_simulated_csv_reads_back_and_noise_free_loop_is_exact(tmp_path):
 Z_FAMILY = 3.29       # two-sided normal quantile at 1e-3: the false-failure rate of each check
 
 
-def _rms_standard_error(res):
-    """Delta-method standard error [mm] of the Monte-Carlo RMS, from the trials' own spread."""
-    e2 = np.mean(res.errors ** 2, axis=1)
-    e2 = e2[np.isfinite(e2)]
-    return float(e2.std(ddof=1) / np.sqrt(e2.size) / (2 * np.sqrt(e2.mean())))
-
-
 def _assert_reports_its_trials(res):
     # mc_rho0 is the RMS of the trial errors and mc_ci95 the 95 % CLT interval of their mean
     # square, both recomputed here from SPEC's definitions.  Catches a mean |e| (8 % low) or a
@@ -87,7 +81,7 @@ def test_monte_carlo_matches_eq40_on_planar2r(planar_monte_carlo):
     # planar2r is linear in px1, px2: the Monte-Carlo mean square is eq. 40 up to the
     # compensation's second-order joint error (relative ~sigma / link = 1e-3, allowed 0.5 %).
     # With T = 1000 the RMS has a standard error near 1.7 %; failure rate 1e-3 at Z_FAMILY.
-    se = _rms_standard_error(res)
+    se = rms_standard_error(res.errors)
     assert abs(res.mc_rho0 - expected) < Z_FAMILY * se + 0.005 * expected, (res.mc_rho0, expected, se)
     assert res.position_only and res.failures == 0
     # Uncompensated: TCP error J dpi with dTCP/dpx1, dTCP/dpx2 unit vectors and independent
@@ -104,7 +98,7 @@ def test_monte_carlo_matches_prediction_on_kr270():
     # The prediction is first order in the deviations (0.5 mm, 0.03 deg); the linearisation
     # bias of rho0 is allowed 1 % (measured on this plan, 3,000 trials: -0.3 % +- 0.9 %).  Failure rate 1e-3 at
     # Z_FAMILY standard errors of the RMS estimated from the trials (about 3.2 % at T = 200).
-    se = _rms_standard_error(res)
+    se = rms_standard_error(res.errors)
     assert abs(res.mc_rho0 - res.rho0) < Z_FAMILY * se + 0.01 * res.rho0, (res.mc_rho0, res.rho0, se)
     assert not res.position_only
     assert res.uncompensated_rms > 5 * res.mc_rho0
