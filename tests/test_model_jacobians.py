@@ -89,19 +89,24 @@ def test_joint_jacobian(robot):
     assert_columns_close(J, num)
 
 
-def test_flange_twist(robot):
-    _, q, dev = _state(robot, 3)
-    J = robot.flange_joint_jacobian(q, dev)
-    num = np.empty_like(J)
+def numeric_flange_twist(robot, q, dev, step=STEP):
+    """Central differences of the flange pose in each joint: (K, 6, n_joints), origin [mm per unit]
+    over rotation vector [rad per unit]."""
+    num = np.empty((q.shape[0], 6, robot.n_joints))
     for i, qk in enumerate(q):
         for k in range(robot.n_joints):
             e = np.zeros(robot.n_joints)
-            e[k] = STEP
+            e[k] = step
             Rp, op = robot.flange_pose(qk + e, dev)
             Rm, om = robot.flange_pose(qk - e, dev)
-            num[i, :3, k] = (op[0] - om[0]) / (2 * STEP)
-            num[i, 3:, k] = vector_from_rotation(Rp[0] @ Rm[0].T) / (2 * STEP)   # rad per unit
-    assert_columns_close(J, num)
+            num[i, :3, k] = (op[0] - om[0]) / (2 * step)
+            num[i, 3:, k] = vector_from_rotation(Rp[0] @ Rm[0].T) / (2 * step)
+    return num
+
+
+def test_flange_twist(robot):
+    _, q, dev = _state(robot, 3)
+    assert_columns_close(robot.flange_joint_jacobian(q, dev), numeric_flange_twist(robot, q, dev))
 
 
 def _stations(rng, n):

@@ -17,29 +17,9 @@ import model
 from model.identifiability import random_configurations
 from model.nongeometric import G0
 from model.robot_file import dump_robot_toml, robot_from_dict, robot_to_dict
-from model.rotations import vector_from_rotation
 from model.unknowns import Unknowns
+from test_model_jacobians import assert_columns_close, central_difference, numeric_flange_twist
 
-STEP = 1e-3
-RTOL = 1e-6
-
-
-def assert_columns_close(analytic, numeric, rtol=RTOL):
-    a = np.asarray(analytic).reshape(-1, np.shape(analytic)[-1])
-    n = np.asarray(numeric).reshape(a.shape)
-    norms = np.linalg.norm(a, axis=0)
-    floor = 1e-9 * max(norms.max(), 1.0)
-    err = np.linalg.norm(n - a, axis=0) / np.maximum(norms, floor)
-    assert err.max() < rtol, f"worst column {int(err.argmax())}: relative error {err.max():.2e}"
-
-
-def central_difference(f, x0, step=STEP):
-    cols = []
-    for k in range(x0.size):
-        e = np.zeros_like(x0)
-        e.flat[k] = step
-        cols.append((f(x0 + e) - f(x0 - e)) / (2 * step))
-    return np.stack(cols, axis=-1)
 
 
 def kr270_with(nongeometric):
@@ -87,17 +67,7 @@ def test_joint_jacobians(heavy):
     J = heavy.joint_jacobian(q, dev)
     num = np.stack([central_difference(lambda qk: heavy.positions(qk[None], dev)[0], qk) for qk in q])
     assert_columns_close(J, num)
-    Jf = heavy.flange_joint_jacobian(q, dev)
-    numf = np.empty_like(Jf)
-    for i, qk in enumerate(q):
-        for k in range(heavy.n_joints):
-            e = np.zeros(heavy.n_joints)
-            e[k] = STEP
-            Rp, op = heavy.flange_pose(qk + e, dev)
-            Rm, om = heavy.flange_pose(qk - e, dev)
-            numf[i, :3, k] = (op[0] - om[0]) / (2 * STEP)
-            numf[i, 3:, k] = vector_from_rotation(Rp[0] @ Rm[0].T) / (2 * STEP)
-    assert_columns_close(Jf, numf)
+    assert_columns_close(heavy.flange_joint_jacobian(q, dev), numeric_flange_twist(heavy, q, dev))
 
 
 def test_torque_derivatives(heavy):
