@@ -44,19 +44,13 @@ def _show(args):
 
 
 def _reduce(args):
-    from .cli_support import check_outputs, write_text_atomic
+    from .cli_support import check_outputs, write_robot_file
     from .reduction import reduce_structure_file
     from .robot_file import dump_robot_toml
 
     check_outputs([("-o", args.output)], [("structure file", args.structure)])
     robot, report = reduce_structure_file(args.structure)
-    text = dump_robot_toml(robot)
-    if args.output:
-        write_text_atomic(args.output, text)
-        print(report)
-    else:
-        sys.stdout.write(text)
-        print(report, file=sys.stderr)
+    write_robot_file(dump_robot_toml(robot), report, args.output)
 
 
 def _import(args):

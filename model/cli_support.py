@@ -11,7 +11,7 @@ from pathlib import Path
 
 from .errors import RobocalError, UserError
 
-__all__ = ["OneLineArgumentParser", "run_command", "write_text_atomic", "write_bytes_atomic", "write_files_atomic", "check_outputs",
+__all__ = ["OneLineArgumentParser", "run_command", "write_robot_file", "write_text_atomic", "write_bytes_atomic", "write_files_atomic", "check_outputs",
            "robot_input", "parse_test_poses",            "parse_names", "parse_joint_values"]
 
 
@@ -67,6 +67,17 @@ def run_command(function, args, prog):
         print(f"{prog}: error: cannot write the standard output ({e.strerror or e}); {hint}", file=sys.stderr)
         return 2
     return 0 if status is None else int(status)
+
+
+def write_robot_file(text, report, output=None):
+    """A generated robot file to ``output`` (whole or not at all), its report on stdout; without
+    ``output`` the file on stdout and the report on stderr (so the file can be piped)."""
+    if output:
+        write_text_atomic(output, text)
+        print(report)
+    else:
+        sys.stdout.write(text)
+        print(report, file=sys.stderr)
 
 
 def write_text_atomic(path, text):

@@ -126,9 +126,7 @@ def parameter_sources(robot):
 
 
 def run(args):
-    import sys
-
-    from .cli_support import check_outputs, write_text_atomic
+    from .cli_support import check_outputs, write_robot_file
     from .robot_file import dump_robot_toml
 
     if args.tool is None:
@@ -138,11 +136,5 @@ def run(args):
     reduction = import_robot(args.source, args.tool, format=args.format, base=args.base, flange=args.flange,
                              convention=args.dh_convention)
     robot = reduction.robot
-    text = dump_robot_toml(robot)
     report = "\n".join([reduction.report(), "where each parameter comes from:"] + parameter_sources(robot))
-    if args.output:
-        write_text_atomic(args.output, text)
-        print(report)
-    else:
-        sys.stdout.write(text)
-        print(report, file=sys.stderr)
+    write_robot_file(dump_robot_toml(robot), report, args.output)

@@ -21,7 +21,6 @@ from model.unknowns import Unknowns
 from test_model_jacobians import assert_columns_close, central_difference, numeric_flange_twist
 
 
-
 def kr270_with(nongeometric):
     document = robot_to_dict(model.load_robot("kr270"))
     document["nongeometric"] = nongeometric
